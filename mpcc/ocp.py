@@ -279,10 +279,11 @@ class ProblemGraph:
     code is a loop over stages, not a flattened graph).
 
     ``qp_data``: Gauss-Newton QP data at a linearisation point (RTI), gaps F(x_k,u_k) − x_{k+1}
-    (the −I block hpipm expects). ``nlp``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l``: the NLP
-    with gaps x_{k+1} − F(x_k,u_k) (the form fatrop's structure detection expects) and the exact
-    Hessian of the Lagrangian. ``evaluate``: residuals, weights, constraints and cost for the
-    report.
+    (the −I block hpipm expects). ``nlp``, ``nlp_jac_g`` and ``ipopt_grad_f``/``ipopt_hess_l``
+    (IPOPT, upper-triangular Hessian) or ``fatrop_grad_f``/``fatrop_hess_l`` (fatrop: named
+    ``nlp_grad_f``/``nlp_hess_l``, full Hessian blocks): the NLP with gaps x_{k+1} − F(x_k,u_k)
+    (the form fatrop expects) and the exact Hessian of the Lagrangian. ``evaluate``: residuals,
+    weights, constraints and cost for the report.
     """
 
     def __init__(self, stage: StageFunctions, n: int) -> None:
@@ -316,12 +317,13 @@ class ProblemGraph:
             ["f", "hess", "grad"],
         )
         lag = lam_f * f_stage - ca.dot(lam_gap, fdyn) + ca.dot(lam_con, c)
+        h_lag, g_lag = ca.hessian(lag, z)  # full symmetric block (fatrop) and its gradient
         s_hess = ca.Function(
             "s_hess",
             [zx, zu, p, lam_f, lam_gap, lam_con],
-            [ca.triu(ca.hessian(lag, z)[0])],
+            [h_lag, g_lag],
             ["zx", "zu", "p", "lam_f", "lam_gap", "lam_con"],
-            ["hess"],
+            ["hess", "grad"],
         )
         s_eval = ca.Function(
             "s_eval", [zx, zu, p], [r, stage.weights(zx, p)], ["zx", "zu", "p"], ["r", "w"]
@@ -338,8 +340,8 @@ class ProblemGraph:
             ["f", "hess", "grad"],
         )
         t_hess = ca.Function(
-            "t_hess", [zx, p, lam_f], [ca.triu(ca.hessian(lam_f * f_n, zx)[0])],
-            ["zx", "p", "lam_f"], ["hess"],
+            "t_hess", [zx, p, lam_f], [*ca.hessian(lam_f * f_n, zx)],
+            ["zx", "p", "lam_f"], ["hess", "grad"],
         )  # fmt: skip
         t_eval = ca.Function(
             "t_eval", [zx, p], [ca.vertcat(r_n, ca.DM.zeros(N_SLACK)), stage.weights(zx, p)]
@@ -385,10 +387,22 @@ class ProblemGraph:
             "qp_data", [w, pv], [h_gn, grad, jacobian(1.0), g_qp],
             ["w", "p"], ["H", "g", "A", "gval"],
         )  # fmt: skip
-        self.nlp = ca.Function("nlp", [w, pv], [f_total, g_nlp], ["x", "p"], ["f", "g"])
-        self.nlp_grad_f = ca.Function(
-            "nlp_grad_f", [w, pv], [f_total, grad], ["x", "p"], ["f", "grad_f_x"]
+        # values only (the line searches call it most): the value-only stage functions, not the
+        # derivative blocks above, which a call would compute and throw away
+        s_f = ca.Function("s_f", [zx, zu, p], [f_stage], ["zx", "zu", "p"], ["f"])
+        f_val = ca.sum2(s_f.map(n, "serial")(zxs, zus, ps)) + ca.Function(
+            "t_f", [zx, p], [f_n], ["zx", "p"], ["f"])(x_last, p_last)  # fmt: skip
+        fd_val = stage.dynamics.map(n, "serial")(zxs, zus)
+        cv_val = stage.constraints.map(n, "serial")(zxs, zus, ps)
+        g_val = ca.vec(ca.vertcat(zx_next - fd_val, cv_val))
+        self.nlp = ca.Function("nlp", [w, pv], [f_val, g_val], ["x", "p"], ["f", "g"])
+        # IPOPT takes its derivative functions as options (any names); fatrop finds its own in
+        # the oracle's library by nlpsol's names and signatures (nlp_grad_f -> grad_f_x only,
+        # nlp_hess_l -> grad_gamma_x, full symmetric hess_gamma_x_x), so those names are fatrop's
+        self.ipopt_grad_f = ca.Function(
+            "ipopt_grad_f", [w, pv], [f_total, grad], ["x", "p"], ["f", "grad_f_x"]
         )
+        self.fatrop_grad_f = ca.Function("nlp_grad_f", [w, pv], [grad], ["x", "p"], ["grad_f_x"])
         self.nlp_jac_g = ca.Function(
             "nlp_jac_g", [w, pv], [g_nlp, jacobian(-1.0)], ["x", "p"], ["g", "jac_g_x"]
         )
@@ -396,11 +410,22 @@ class ProblemGraph:
         mg = ca.MX.sym("lam_g", self.ng)
         lam = ca.reshape(mg, NX + NG_STAGE, n)
         # the NLP gap is x_{k+1} − F: its multiplier enters the stage Hessian with −F
-        hs = s_hess.map(n, "serial")(zxs, zus, ps, mf, lam[:NX, :], lam[NX:, :])
-        hess = ca.diagcat(*ca.horzsplit(hs, nz), t_hess(x_last, p_last, mf))
-        self.nlp_hess_l = ca.Function(
-            "nlp_hess_l", [w, pv, mf, mg], [hess],
+        hs, gs = s_hess.map(n, "serial")(zxs, zus, ps, mf, lam[:NX, :], lam[NX:, :])
+        h_n, g_n = t_hess(x_last, p_last, mf)
+        h_blocks = [*ca.horzsplit(hs, nz), h_n]
+        hess = ca.diagcat(*h_blocks)
+        # ∇_w of the Lagrangian: the stage blocks lack the +λ_gap,k of x_{k+1} in x_{k+1} − F
+        shift = ca.vec(ca.vertcat(ca.MX(NU, n), lam[:NX, :]))
+        grad_lag = ca.vertcat(ca.vec(gs), g_n) + ca.vertcat(ca.MX(NX, 1), shift)
+        self.ipopt_hess_l = ca.Function(
+            "ipopt_hess_l", [w, pv, mf, mg], [ca.diagcat(*[ca.triu(b) for b in h_blocks])],
             ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"],
+        )  # fmt: skip
+        # (a Gauss-Newton Hessian here instead: 60 vs 29 fatrop iterations on average and 48 vs
+        # 15 fallbacks in the 150-step benchmark)
+        self.fatrop_hess_l = ca.Function(
+            "nlp_hess_l", [w, pv, mf, mg], [ca.densify(grad_lag), hess],
+            ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"],
         )  # fmt: skip
         # Gauss-Newton Hessian of the Lagrangian (PSD; constraint curvature left out): same
         # KKT point as the exact Hessian, no inertia correction needed
@@ -423,9 +448,11 @@ class ProblemGraph:
             self.qp_data,
             self.nlp,
             self.nlp.reverse(1),
-            self.nlp_grad_f,
+            self.ipopt_grad_f,
             self.nlp_jac_g,
-            self.nlp_hess_l,
+            self.ipopt_hess_l,
             self.nlp_hess_gn,
+            self.fatrop_grad_f,
+            self.fatrop_hess_l,
             self.evaluate,
         ]

@@ -274,6 +274,7 @@ class SolverParams(Section):
     rti_iterations: int = param(1, 50)
     qp_max_iterations: int = param(1, 1000)
     qp_tolerance: float = positive()
+    nlp_solver: str = param(choices=("fatrop", "ipopt"))
     nlp_max_iterations: int = param(1, 3000)
     nlp_tolerance: float = positive()
     max_consecutive_failures: int = param(1, 1000)

@@ -3,9 +3,10 @@
 - :class:`RtiSolver` (``mode="rti"``): real-time iteration: one Gauss-Newton QP per step at the
   shifted previous solution (Diehl's RTI), solved by hpipm on the OCP structure, piqp as the
   fallback QP solver.
-- :class:`NlpSolver` (``mode="converged"``): an interior-point method to tolerance (IPOPT on the
-  code-generated functions) with the exact Hessian of the Lagrangian, at most
-  ``nlp_max_iterations`` iterations, warm-started from the shifted previous solution.
+- :class:`NlpSolver` (``mode="converged"``): an interior-point method to tolerance (fatrop or
+  IPOPT, ``solver.nlp_solver``, on the code-generated functions) with the exact Hessian of the
+  Lagrangian, at most ``nlp_max_iterations`` iterations, warm-started from the shifted previous
+  solution.
 
 Both stop on iteration counts, so the same inputs give the same outputs; a wall-clock limit
 is optional (``solver.wall_time_limit_s`` > 0).
@@ -13,12 +14,15 @@ is optional (``solver.wall_time_limit_s`` > 0).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from mpcc.ocp import NG_STAGE, NU, NX
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -112,20 +116,42 @@ class RtiSolver:
 
 
 class NlpSolver:
-    """Interior point (IPOPT) to tolerance on the code-generated NLP functions."""
+    """Interior point to tolerance on the code-generated NLP functions: fatrop or IPOPT.
+
+    ``solver.nlp_solver`` picks the method. fatrop (Vanroye et al., 2023) factorises the KKT
+    system stage by stage (Riccati recursion over the blocks [x_k u_k], structure given from
+    NX, NU, NG_STAGE), IPOPT factorises the whole sparse KKT system with MUMPS. Both use the exact
+    Hessian of the Lagrangian. fatrop's CasADi interface builds its derivative functions from
+    the oracle (no grad_f/jac_g/hess_lag options): with the oracle an external of the compiled
+    library, it loads them from that library by name (``nlp_grad_f``, ``nlp_jac_g``,
+    ``nlp_hess_l``, see :class:`mpcc.ocp.ProblemGraph`). Without a compiled library it would
+    differentiate the MX graph itself, so the uncompiled problem uses IPOPT (logged).
+    """
 
     def __init__(self, fns: dict[str, ca.Function], n: int, solver_params: object) -> None:
-        # fatrop is not offered: its CasADi interface derives its own functions from the
-        # oracle by AD and does not accept the compiled grad_f/jac_g/hess_lag
-        self.name = "ipopt"
-        common = {
-            "grad_f": fns["nlp_grad_f"],
+        self.name = solver_params.nlp_solver
+        if self.name == "fatrop" and not fns["nlp"].is_a("External"):
+            log.warning("fatrop needs the compiled problem library; using IPOPT (uncompiled)")
+            self.name = "ipopt"
+        self._nlp = fns["nlp"]
+        self._opts = self._fatrop_options(n, solver_params) if self.name == "fatrop" else {
+            "grad_f": fns["ipopt_grad_f"],
             "jac_g": fns["nlp_jac_g"],
-            "hess_lag": fns["nlp_hess_l"],
+            "hess_lag": fns["ipopt_hess_l"],
+            **self._ipopt_options(solver_params),
+        }  # fmt: skip
+        self.solver = ca.nlpsol("mpcc_nlp", self.name, self._nlp, self._opts)
+
+    @staticmethod
+    def _common_options() -> dict:
+        return {
             "print_time": False,
             "error_on_fail": False,
             "calc_lam_p": False,  # no sensitivities w.r.t. the parameters needed
         }
+
+    @classmethod
+    def _ipopt_options(cls, solver_params: object) -> dict:
         limit = solver_params.wall_time_limit_s
         ipopt = {
             "print_level": 0,
@@ -143,10 +169,26 @@ class NlpSolver:
         }
         if limit > 0:
             ipopt["max_wall_time"] = limit
-        opts = {**common, "ipopt": ipopt}
-        self._nlp, self._opts = fns["nlp"], opts
-        self.solver = ca.nlpsol("mpcc_nlp", self.name, self._nlp, self._opts)
-        self._lam_x: np.ndarray | None = None
+        return {**cls._common_options(), "ipopt": ipopt}
+
+    @classmethod
+    def _fatrop_options(cls, n: int, solver_params: object) -> dict:
+        fatrop = {
+            "print_level": 0,
+            "max_iter": solver_params.nlp_max_iterations,
+            "tol": solver_params.nlp_tolerance,
+            "mu_init": 1e-2,
+        }
+        return {
+            **cls._common_options(),
+            # the OCP layout of mpcc.ocp: w = [x0 u0 … x_{N-1} u_{N-1} x_N], g = [gap0 con0 …]
+            "structure_detection": "manual",
+            "N": n,
+            "nx": [NX] * (n + 1),
+            "nu": [NU] * n + [0],
+            "ng": [NG_STAGE] * n + [0],
+            "fatrop": fatrop,
+        }
 
     def solve(
         self,
@@ -165,11 +207,15 @@ class NlpSolver:
         args = {"x0": w_guess, "p": p, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
         args["lam_x0"] = np.zeros(w_guess.size)
         args["lam_g0"] = np.zeros(lbg.size)
-        # a fresh IPOPT application per solve (1.5 ms): a reused one carries state between
-        # solves (e.g. MUMPS pivot tolerances it raised), so identical problems gave different
-        # iterates and failures depending on the history
-        self.solver = ca.nlpsol("mpcc_nlp", self.name, self._nlp, self._opts)
-        sol = self.solver(**args)
+        if self.name == "ipopt":
+            # a fresh IPOPT application per solve (1.5 ms): a reused one carries state between
+            # solves (e.g. MUMPS pivot tolerances it raised), so identical problems gave
+            # different iterates and failures depending on the history
+            self.solver = ca.nlpsol("mpcc_nlp", self.name, self._nlp, self._opts)
+        try:
+            sol = self.solver(**args)
+        except RuntimeError as exc:  # e.g. a NaN in a function evaluation
+            return SolveResult(w_guess, None, False, f"error: {exc}"[:200], 0, self.name)
         stats = self.solver.stats()
         w = np.asarray(sol["x"]).ravel()
         status = str(stats.get("return_status", "unknown"))

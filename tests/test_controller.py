@@ -297,8 +297,16 @@ def test_hand_assembled_derivatives_match_automatic_differentiation() -> None:
     hess = ca.Function("h", [wx, px], [ca.triu(ca.hessian(0.7 * f + ca.dot(lam, g), wx)[0])])(w, p)
     grad = ca.Function("g", [wx, px], [ca.gradient(f, wx)])(w, p)
     np.testing.assert_allclose(graph.nlp_jac_g(w, p)[1].full(), jac.full(), atol=1e-9)
-    np.testing.assert_allclose(graph.nlp_hess_l(w, p, 0.7, lam).full(), hess.full(), atol=1e-7)
-    np.testing.assert_allclose(graph.nlp_grad_f(w, p)[1].full(), grad.full(), atol=1e-9)
+    np.testing.assert_allclose(graph.ipopt_hess_l(w, p, 0.7, lam).full(), hess.full(), atol=1e-7)
+    np.testing.assert_allclose(graph.ipopt_grad_f(w, p)[1].full(), grad.full(), atol=1e-9)
+    # fatrop's: the gradient alone, the full symmetric Hessian and the Lagrangian's gradient
+    full_h, grad_l = ca.hessian(0.7 * f + ca.dot(lam, g), wx)
+    full = ca.Function("hf", [wx, px], [full_h, grad_l])(w, p)
+    fat_grad_l, fat_hess = graph.fatrop_hess_l(w, p, 0.7, lam)
+    assert fat_hess.sparsity().is_symmetric()
+    np.testing.assert_allclose(fat_hess.full(), full[0].full(), atol=1e-7)
+    np.testing.assert_allclose(fat_grad_l.full(), full[1].full(), atol=1e-7)
+    np.testing.assert_allclose(graph.fatrop_grad_f(w, p).full(), grad.full(), atol=1e-9)
     a = graph.qp_data(w, p)[2].full()  # QP gaps are F − x_next: the NLP's rows negated
     rows = ocp.NX + ocp.NG_STAGE
     for k in range(3):
@@ -314,6 +322,7 @@ def test_derivative_outputs_are_dense_where_the_solvers_copy_them_densely() -> N
     or not) functions, so a stale cached library is caught too."""
     ctrl = Controller("tv-ca", STRAIGHT, [], 8.0, 22.0, mode="converged")
     fns = ctrl._problem.fns
+    assert fns["ipopt_grad_f"].sparsity_out("grad_f_x").is_dense()
     assert fns["nlp_grad_f"].sparsity_out("grad_f_x").is_dense()
     assert fns["nlp"].sparsity_out("g").is_dense()
     assert fns["qp_data"].sparsity_out("g").is_dense()
