@@ -6,8 +6,11 @@ Each mode then gets a fresh controller and is fed exactly those states, one ``st
 (warm-started from its own previous plan). Reported per mode: median / p95 / max wall time of
 ``step()`` (first step included), iterations, fallbacks, and the build time cold (empty disk
 cache: code generation and compilation) and cached (a new problem loaded from the disk cache).
+The converged mode runs once per NLP solver (``--nlp-solvers``, ``solver.nlp_solver``); its
+figures are filed as ``converged-<solver>``.
 
-    python benchmarks/controller_speed.py [--steps 150] [--out benchmarks/controller_speed.json]
+    python benchmarks/controller_speed.py [--steps 150] [--modes rti,converged]
+        [--nlp-solvers fatrop,ipopt] [--out benchmarks/controller_speed.json]
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ def to_state(x: np.ndarray) -> VehicleState:
     return VehicleState(x[0], x[1], x[2], x[3], x[4], x[5], x[7], tuple(x[8:12]))
 
 
-def build_times(mode: str) -> dict[str, float]:
+def build_times(mode: str, params: dict | None = None) -> dict[str, float]:
     """Cold (empty disk cache) and cached (from disk) build time of a controller, in s."""
     ref, obstacles = double_lane_change()
     old = os.environ.get("MPCC_TESTBED_CACHE")
@@ -64,9 +67,9 @@ def build_times(mode: str) -> dict[str, float]:
         os.environ["MPCC_TESTBED_CACHE"] = tmp
         try:
             controller_module._PROBLEMS.clear()
-            cold = Controller("tv-ca", ref, obstacles, 8.0, SPEED_MPS, mode=mode)
+            cold = Controller("tv-ca", ref, obstacles, 8.0, SPEED_MPS, params, mode=mode)
             controller_module._PROBLEMS.clear()
-            cached = Controller("tv-ca", ref, obstacles, 8.0, SPEED_MPS, mode=mode)
+            cached = Controller("tv-ca", ref, obstacles, 8.0, SPEED_MPS, params, mode=mode)
         finally:
             if old is None:
                 os.environ.pop("MPCC_TESTBED_CACHE", None)
@@ -80,9 +83,9 @@ def build_times(mode: str) -> dict[str, float]:
     }
 
 
-def run_mode(mode: str, states: np.ndarray) -> dict[str, object]:
+def run_mode(mode: str, states: np.ndarray, params: dict | None = None) -> dict[str, object]:
     ref, obstacles = double_lane_change()
-    ctrl = Controller("tv-ca", ref, obstacles, 8.0, SPEED_MPS, mode=mode)
+    ctrl = Controller("tv-ca", ref, obstacles, 8.0, SPEED_MPS, params, mode=mode)
     times, iters, fallbacks, statuses = [], [], 0, {}
     for x in states:
         t0 = time.perf_counter()
@@ -109,6 +112,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--modes", default="rti,converged")
+    ap.add_argument("--nlp-solvers", default="fatrop,ipopt", help="for mode converged")
     ap.add_argument("--out", default=str(Path(__file__).with_name("controller_speed.json")))
     args = ap.parse_args()
     states = record_states(args.steps)
@@ -118,15 +122,22 @@ def main() -> int:
         "state_sequence": "tv-ca RTI on its own prediction model (rk2_step), regenerated",
         "modes": {},
     }
-    print(f"{'mode':<10} {'median':>8} {'p95':>8} {'max':>8} {'iter':>6} {'fallb':>6} "
+    print(f"{'mode':<17} {'median':>8} {'p95':>8} {'max':>8} {'iter':>6} {'fallb':>6} "
           f"{'build cold':>11} {'cached':>8}")  # fmt: skip
+    runs = []
     for mode in args.modes.split(","):
-        build = build_times(mode)
-        figures = run_mode(mode, states)
+        if mode == "converged":
+            runs += [(f"converged-{s}", mode, {"solver": {"nlp_solver": s}})
+                     for s in args.nlp_solvers.split(",")]  # fmt: skip
+        else:
+            runs.append((mode, mode, None))
+    for name, mode, params in runs:
+        build = build_times(mode, params)
+        figures = run_mode(mode, states, params)
         figures["build"] = build
-        result["modes"][mode] = figures
+        result["modes"][name] = figures
         print(
-            f"{mode:<10} {figures['median_ms']:7.2f}ms {figures['p95_ms']:7.2f}ms "
+            f"{name:<17} {figures['median_ms']:7.2f}ms {figures['p95_ms']:7.2f}ms "
             f"{figures['max_ms']:7.2f}ms {figures['iterations_mean']:6.1f} "
             f"{figures['fallbacks']:6d} {build['cold_s']:10.1f}s {build['cached_s']:7.2f}s"
         )

@@ -275,6 +275,8 @@ class SolverParams(Section):
     qp_max_iterations: int = param(1, 1000)
     qp_tolerance: float = positive()
     nlp_solver: str = param(choices=("fatrop", "ipopt"))
+    fatrop_objective_scale: float = positive()
+    fatrop_ipopt_rescue: bool = param()
     nlp_max_iterations: int = param(1, 3000)
     nlp_tolerance: float = positive()
     max_consecutive_failures: int = param(1, 1000)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from mpcc.ocp import NG_STAGE, NU, NX
+from mpcc.ocp import COST_FIELDS, NG_STAGE, NP_STAGE, NU, NX, P_W0
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +126,12 @@ class NlpSolver:
     library, it loads them from that library by name (``nlp_grad_f``, ``nlp_jac_g``,
     ``nlp_hess_l``, see :class:`mpcc.ocp.ProblemGraph`). Without a compiled library it would
     differentiate the MX graph itself, so the uncompiled problem uses IPOPT (logged).
+
+    fatrop has no NLP scaling (IPOPT scales a steep objective down by its gradient): the cost
+    weights in ``p`` are multiplied by ``solver.fatrop_objective_scale`` for its solve, which
+    scales the objective exactly (every weight multiplies a squared residual or a linear
+    penalty). When fatrop fails and ``solver.fatrop_ipopt_rescue`` is set, IPOPT solves the same
+    problem from the same guess before the step counts as failed.
     """
 
     def __init__(self, fns: dict[str, ca.Function], n: int, solver_params: object) -> None:
@@ -134,13 +140,19 @@ class NlpSolver:
             log.warning("fatrop needs the compiled problem library; using IPOPT (uncompiled)")
             self.name = "ipopt"
         self._nlp = fns["nlp"]
-        self._opts = self._fatrop_options(n, solver_params) if self.name == "fatrop" else {
+        self._ipopt_opts = {
             "grad_f": fns["ipopt_grad_f"],
             "jac_g": fns["nlp_jac_g"],
             "hess_lag": fns["ipopt_hess_l"],
             **self._ipopt_options(solver_params),
-        }  # fmt: skip
-        self.solver = ca.nlpsol("mpcc_nlp", self.name, self._nlp, self._opts)
+        }
+        self._fatrop = None
+        if self.name == "fatrop":
+            opts = self._fatrop_options(n, solver_params)
+            self._fatrop = ca.nlpsol("mpcc_fatrop", "fatrop", self._nlp, opts)
+            self._scale = solver_params.fatrop_objective_scale
+            self._weights = objective_weight_index(n)
+        self._rescue = self.name == "ipopt" or solver_params.fatrop_ipopt_rescue
 
     @staticmethod
     def _common_options() -> dict:
@@ -177,7 +189,9 @@ class NlpSolver:
             "print_level": 0,
             "max_iter": solver_params.nlp_max_iterations,
             "tol": solver_params.nlp_tolerance,
-            "mu_init": 1e-2,
+            # warm start: a small initial barrier (of the scaled objective); 1e-2: 30 iterations
+            # on average and 36 on the easy straight, 1e-4: 19 and 11 (150-step benchmark)
+            "mu_init": 1e-4,
         }
         return {
             **cls._common_options(),
@@ -201,24 +215,51 @@ class NlpSolver:
         lam_g: np.ndarray | None = None,
     ) -> SolveResult:
         # previous multipliers are not passed: shifted duals made IPOPT's first iteration fail
+        # (and fatrop takes a primal initial guess only)
         del lam_g
         # explicit zero multipliers: otherwise the warm start picks up whatever the previous
         # solve left in the solver's memory (history-dependent, and NaN-prone)
         args = {"x0": w_guess, "p": p, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
         args["lam_x0"] = np.zeros(w_guess.size)
         args["lam_g0"] = np.zeros(lbg.size)
-        if self.name == "ipopt":
-            # a fresh IPOPT application per solve (1.5 ms): a reused one carries state between
-            # solves (e.g. MUMPS pivot tolerances it raised), so identical problems gave
-            # different iterates and failures depending on the history
-            self.solver = ca.nlpsol("mpcc_nlp", self.name, self._nlp, self._opts)
+        iters, status = 0, ""
+        if self._fatrop is not None:
+            scaled = np.array(p, dtype=float)
+            scaled[self._weights] *= self._scale
+            res = self._run(self._fatrop, "fatrop", {**args, "p": scaled}, w_guess, lbg, ubg)
+            if res.success or not self._rescue:
+                return res
+            log.info("fatrop failed (%s): IPOPT rescue", res.status)
+            iters, status = res.iterations, f"{res.status} -> "
+        # a fresh IPOPT application per solve (1.5 ms): a reused one carries state between
+        # solves (e.g. MUMPS pivot tolerances it raised), so identical problems gave different
+        # iterates and failures depending on the history
+        ipopt = ca.nlpsol("mpcc_nlp", "ipopt", self._nlp, self._ipopt_opts)
+        res = self._run(ipopt, "ipopt", args, w_guess, lbg, ubg)
+        res.iterations += iters
+        res.status = status + res.status
+        if iters:
+            res.solver = "fatrop+ipopt"
+        return res
+
+    @staticmethod
+    def _run(
+        solver: ca.Function,
+        name: str,
+        args: dict,
+        w_guess: np.ndarray,
+        lbg: np.ndarray,
+        ubg: np.ndarray,
+    ) -> SolveResult:
         try:
-            sol = self.solver(**args)
+            sol = solver(**args)
         except RuntimeError as exc:  # e.g. a NaN in a function evaluation
-            return SolveResult(w_guess, None, False, f"error: {exc}"[:200], 0, self.name)
-        stats = self.solver.stats()
+            return SolveResult(w_guess, None, False, f"{name} error: {exc}"[:200], 0, name)
+        stats = solver.stats()
         w = np.asarray(sol["x"]).ravel()
         status = str(stats.get("return_status", "unknown"))
+        if name == "fatrop":  # an integer code; the unified status names it
+            status = f"fatrop_{stats.get('unified_return_status', status)}"
         iters = int(stats.get("iter_count", 0) or 0)
         ok = bool(stats.get("success", False)) and _finite(w)
         if (
@@ -231,4 +272,14 @@ class NlpSolver:
             viol = max(float(np.max(lbg - g, initial=0.0)), float(np.max(g - ubg, initial=0.0)))
             ok = viol < 1e-4
         lam = np.asarray(sol["lam_g"]).ravel() if ok else None
-        return SolveResult(w if ok else w_guess, lam, ok, status, iters, self.name)
+        return SolveResult(w if ok else w_guess, lam, ok, status, iters, name)
+
+
+def objective_weight_index(n: int) -> np.ndarray:
+    """Indices in the stacked stage parameters p (n + 1 stages) of the cost weights: the
+    CostConfig fields ``q_*`` (residual and slack weights) and ``p_*`` (priority peaks), each of
+    which multiplies its squared residual or linear penalty, so scaling them all scales the
+    objective and nothing else (tests/test_controller.py checks it)."""
+    fields = [i for i, f in enumerate(COST_FIELDS) if f.startswith(("q_", "p_"))]
+    per_stage = P_W0 + np.array(fields)
+    return (np.arange(n + 1)[:, None] * NP_STAGE + per_stage[None, :]).ravel()

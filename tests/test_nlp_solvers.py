@@ -1,0 +1,100 @@
+"""The converged mode's two interior-point solvers (mpcc.solvers.NlpSolver): fatrop and IPOPT
+reach the same optimum, fatrop's objective scaling is exact, a fatrop failure is a logged
+fallback."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from mpcc import Controller, Obstacle, Reference, VehicleState, ocp, solvers
+from mpcc.params import load_params
+
+STRAIGHT = Reference.from_curvature([0.0, 400.0], [0.0, 0.0])
+# off the centre line by half a metre: one clear optimum (passing right), steering active
+OBSTACLES = [Obstacle(30.0, 0.5, 1.0)]
+START = VehicleState(0.0, 0.0, 0.0, 18.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0, 0.0))
+
+
+def converged(solver: str, **solver_params) -> Controller:
+    params = {"solver": {"nlp_solver": solver, **solver_params}}
+    return Controller("tv-ca", STRAIGHT, OBSTACLES, 8.0, 18.0, params=params, mode="converged")
+
+
+def two_steps(ctrl: Controller) -> list:
+    """A cold-started step, then a warm-started one from the plan's own prediction."""
+    first = ctrl.step(START)
+    x = first.states[1]
+    return [first, ctrl.step(VehicleState(*x[:6], x[7], tuple(x[8:12])))]
+
+
+def test_fatrop_and_ipopt_reach_the_same_optimum() -> None:
+    """Both solve the same NLP to tol 1e-6 (fatrop without its IPOPT rescue, so each plan is
+    its own). Tolerances: both stop at a KKT point to 1e-6 on the scaled problem, fatrop's with
+    the objective x 0.01 (dual tolerance 1e-4 on the original), so the cost agrees to ~1e-4
+    relative (measured 1.3e-4 at 8.5): 1e-3. The path is pinned by the tracking and obstacle
+    costs (measured 1e-4 m, rad, m/s apart): 2e-3. The wheel forces lie in a flat valley (only
+    the 0.001/kN^2 regularisation separates force splits of equal total effect), measured
+    5 N apart: 50 N, 1 % of the force bound."""
+    if not converged("ipopt").compiled:
+        pytest.skip("fatrop runs on the compiled problem only")
+    fat = two_steps(converged("fatrop", fatrop_ipopt_rescue=False))
+    ipo = two_steps(converged("ipopt"))
+    for a, b in zip(fat, ipo, strict=True):
+        assert a.stats.success and b.stats.success
+        assert a.stats.status.startswith("fatrop") and b.stats.status == "Solve_Succeeded"
+        assert abs(a.stats.cost_terms["total"] - b.stats.cost_terms["total"]) < 1e-3 * abs(
+            b.stats.cost_terms["total"]
+        )
+        np.testing.assert_allclose(a.states[:, :8], b.states[:, :8], atol=2e-3, rtol=0)
+        np.testing.assert_allclose(a.states[:, 8:], b.states[:, 8:], atol=50.0, rtol=0)
+        # and the plan does steer around the obstacle (the comparison is not of two idle plans)
+        assert np.min(a.states[:, 1]) < -0.05
+
+
+def test_fatrop_objective_scaling_scales_the_objective_and_nothing_else() -> None:
+    """fatrop solves with the cost weights scaled (it has no NLP scaling of its own): every
+    q_*/p_* weight multiplies a squared residual or linear penalty, so f scales exactly and
+    g does not change. A weight entering nonlinearly (or a geometry field named like a
+    weight) breaks this."""
+    graph = ocp.ProblemGraph(ocp.StageFunctions(load_params(), 0.05), 3)
+    rng = np.random.default_rng(1)
+    w = rng.normal(scale=0.3, size=graph.nw)
+    w[3 :: ocp.NX + ocp.NU] += 20.0
+    p = rng.normal(size=(4, ocp.NP_STAGE))
+    p[:, ocp.P_W0 :] = np.abs(p[:, ocp.P_W0 :]) + 0.1
+    p[:, ocp.P_W0 + ocp.COST_FIELDS.index("cutoff_start")] = 0.5
+    p = p.ravel()
+    scaled = p.copy()
+    scaled[solvers.objective_weight_index(3)] *= 0.01
+    f, g = graph.nlp(w, p)
+    fs, gs = graph.nlp(w, scaled)
+    assert float(f) > 1.0
+    assert float(fs) == pytest.approx(0.01 * float(f), rel=1e-12)
+    np.testing.assert_array_equal(gs.full(), g.full())
+
+
+def test_a_fatrop_failure_is_a_logged_fallback_not_an_exception(caplog) -> None:
+    """One iteration cannot converge: the step reports failure, logs it and falls back to the
+    shifted plan (the first step, with no plan yet, to the safe stop); never raises. With the
+    IPOPT rescue on, IPOPT is tried first (and also stops at its one iteration)."""
+    if not converged("ipopt").compiled:
+        pytest.skip("fatrop runs on the compiled problem only")
+    good = converged("fatrop").step(START)
+    assert good.stats.success
+    for rescue in (False, True):
+        ctrl = converged("fatrop", nlp_max_iterations=1, fatrop_ipopt_rescue=rescue)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="mpcc.controller"):
+            first = ctrl.step(START)
+            ctrl._last_plan = good  # as if a good plan existed: the next failure shifts it
+            ctrl._failures = 0
+            second = ctrl.step(START)
+        assert not first.stats.success and first.stats.fallback == "safe_stop"
+        assert not second.stats.success and second.stats.fallback == "shifted_previous_plan"
+        assert second.stats.status.startswith("fatrop")
+        assert ("->" in second.stats.status) is rescue  # the rescue ran, and failed as well
+        assert "fallback" in caplog.text
+        assert np.all(np.isfinite(second.states))
