@@ -148,6 +148,8 @@ class NlpSolver:
         }
         self._fatrop = None
         if self.name == "fatrop":
+            if solver_params.wall_time_limit_s > 0:
+                log.warning("fatrop has no wall-clock limit: only its IPOPT rescue gets one")
             opts = self._fatrop_options(n, solver_params)
             self._fatrop = ca.nlpsol("mpcc_fatrop", "fatrop", self._nlp, opts)
             self._scale = solver_params.fatrop_objective_scale

@@ -98,3 +98,38 @@ def test_a_fatrop_failure_is_a_logged_fallback_not_an_exception(caplog) -> None:
         assert ("->" in second.stats.status) is rescue  # the rescue ran, and failed as well
         assert "fallback" in caplog.text
         assert np.all(np.isfinite(second.states))
+
+
+def test_the_reused_fatrop_instance_keeps_no_state_between_solves() -> None:
+    """Unlike IPOPT (a fresh application per solve), one fatrop instance serves every solve of
+    a problem: a solve must not depend on what was solved before (same inputs, same output)."""
+    if not converged("ipopt").compiled:
+        pytest.skip("fatrop runs on the compiled problem only")
+    a = converged("fatrop", fatrop_ipopt_rescue=False)
+    b = converged("fatrop", fatrop_ipopt_rescue=False)
+    assert a._solver is b._solver  # shared through the problem cache
+    plan_a = a.step(START)
+    other = VehicleState(5.0, 0.3, 0.05, 17.0, 0.2, 0.1, 0.01, (500.0, 500.0, 0.0, 0.0))
+    b.step(other)
+    b.step(START)
+    b.reset()
+    plan_b = b.step(START)
+    assert plan_a.stats.success
+    assert plan_b.stats.iterations == plan_a.stats.iterations
+    np.testing.assert_array_equal(plan_b.states, plan_a.states)
+
+
+def test_without_a_compiler_fatrop_gives_way_to_ipopt(monkeypatch, caplog) -> None:
+    """fatrop would differentiate the uncompiled MX graph itself: the uncompiled problem solves
+    with IPOPT and says so."""
+    import mpcc.controller as controller_module
+
+    monkeypatch.setenv("MPCC_TESTBED_NO_COMPILE", "1")
+    monkeypatch.setattr(controller_module, "_PROBLEMS", {})
+    with (
+        pytest.warns(RuntimeWarning, match="uncompiled"),
+        caplog.at_level(logging.WARNING, logger="mpcc.solvers"),
+    ):
+        ctrl = converged("fatrop")
+    assert ctrl._solver.name == "ipopt"
+    assert "fatrop needs the compiled problem library" in caplog.text
