@@ -194,6 +194,11 @@ class NlpSolver:
             # warm start: a small initial barrier (of the scaled objective); 1e-2: 30 iterations
             # on average and 36 on the easy straight, 1e-4: 19 and 11 (150-step benchmark)
             "mu_init": 1e-4,
+            # after an inertia correction, retry the next iteration's Hessian with 1/100 of the
+            # last regularisation (IPOPT's and fatrop's 1/3 left the first iteration's 1e4
+            # damping the next 6 steps): 11 -> 7 iterations on the easy straight, 1 -> 0
+            # rescues and max 450 -> 215 ms in the 150-step benchmark
+            "kappa_wmin": 0.01,
         }
         return {
             **cls._common_options(),
