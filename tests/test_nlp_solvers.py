@@ -133,3 +133,38 @@ def test_without_a_compiler_fatrop_gives_way_to_ipopt(monkeypatch, caplog) -> No
         ctrl = converged("fatrop")
     assert ctrl._solver.name == "ipopt"
     assert "fatrop needs the compiled problem library" in caplog.text
+
+
+def test_fatrop_and_ipopt_closed_loops_agree_through_an_obstacle_pass() -> None:
+    """Model in the loop (the prediction model as the plant), the benchmark's double lane
+    change, each solver warm-started from its own plans for 100 steps (5 s: the first obstacle
+    at x = 99 m is passed at ~4.5 s). Measured 1.2 cm lateral and 5.5 cm longitudinal apart
+    after 150 steps: both reach the same local optimum every step and differ by their
+    tolerances only. 0.15 m is a tenth of the scale on which the decisions differ (passing on
+    the other side or braking instead moves the path by metres)."""
+    from mpcc import model as vehicle_model
+
+    if not converged("ipopt").compiled:
+        pytest.skip("fatrop runs on the compiled problem only")
+    params = load_params()
+    step = vehicle_model.rk2_step(params, params.solver.sampling_time_s)
+    ref = Reference.from_curvature([0.0, 50.0], [0.0, 0.0])
+    obstacles = [Obstacle(99.0, 0.0, 1.0), Obstacle(129.0, 2.0, 1.0)]
+    paths = {}
+    for solver in ("fatrop", "ipopt"):
+        ctrl = Controller(
+            "tv-ca", ref, obstacles, 8.0, 22.0,
+            params={"solver": {"nlp_solver": solver}}, mode="converged",
+        )  # fmt: skip
+        x = np.zeros(vehicle_model.NX)
+        x[3] = 22.0
+        xs = []
+        for _ in range(100):
+            plan = ctrl.step(VehicleState(*x[:6], x[7], tuple(x[8:12])))
+            assert plan.stats.fallback is None
+            x = np.asarray(step(x, plan.inputs[0])).ravel()
+            xs.append(x)
+        paths[solver] = np.array(xs)
+    fat, ipo = paths["fatrop"], paths["ipopt"]
+    assert np.max(fat[:, 1]) > 1.0  # the car swerved around the first obstacle
+    np.testing.assert_allclose(fat[:, :2], ipo[:, :2], atol=0.15, rtol=0)
