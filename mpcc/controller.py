@@ -19,8 +19,11 @@ Design decisions (see also README "Controller"):
   left (deterministic). The obstacle is shifted by ``symmetry_bias_m`` away from that side and
   inflated by as much, so clearance on the passing side is unchanged while an obstacle exactly
   on the centre line no longer gives a zero lateral gradient (the braking-to-a-stop minimum).
-- **Slack**: friction circle, anti-redundancy TV and road-edge constraints are soft (one slack
-  each per stage, quadratic plus linear penalty); ``stats.slack_max`` reports the largest used.
+- **Slack**: friction circle and anti-redundancy TV constraints are soft (one slack each per
+  stage, quadratic plus linear penalty); the road edge is a penalty q₂m² + q₁m on its violation
+  m (the same penalty with the slack eliminated in closed form,
+  :func:`mpcc.ocp.soft_penalty_residual`). ``plan.slacks`` holds the friction and TV slacks and
+  the edge violation per stage, ``stats.slack_max`` the largest.
 - **Failures** never raise: the shifted previous plan is used, and after
   ``solver.max_consecutive_failures`` (K = 3 by default) consecutive failures a straight-line
   safe stop (steering back to zero, equal braking on each axle, all rate-limited).
@@ -42,7 +45,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from mpcc import codegen, ocp, solvers
+from mpcc import codegen, fastcall, ocp, solvers
 from mpcc import model as vehicle_model
 from mpcc.params import Params, load_params
 from mpcc.reference import Reference
@@ -129,7 +132,8 @@ class Plan:
     inputs: np.ndarray  # (N, 5), mpcc.model.INPUT_NAMES, SI
     time_s: np.ndarray  # (N+1,), relative to the measurement
     stats: SolveStats
-    slacks: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (N, 3) SI
+    # (N, 3) at states[0..N-1]: friction and TV slacks (N), road-edge violation (m)
+    slacks: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 # ----------------------------------------------------------------------------- the problem
@@ -173,6 +177,8 @@ class _Problem:
         self.n, self.nw, self.ng = n, graph.nw, graph.ng
         self.fns, self.compiled, self.note = codegen.load_or_build(graph.functions(), problem_hash)
         self.step_fn = vehicle_model.rk2_step(params, params.solver.sampling_time_s)
+        # the whole-horizon rollout in one call (30 Python calls of step_fn took 3 ms)
+        self.rollout_fn = self.step_fn.mapaccum("rollout", n)
         self._solvers: dict[str, object] = {}
         self.params = params
 
@@ -231,9 +237,13 @@ class Controller:
         self.variant, self.mode, self.reference = variant, mode, reference
         self.obstacles = [o if isinstance(o, Obstacle) else Obstacle(*o) for o in obstacles]
         self._obstacle_frenet = []  # (s, lateral offset) of each obstacle on the reference
+        self._obstacle_frames = []  # reference point (x, y) and left normal (nx, ny) there
         for obs in self.obstacles:
             s_o = reference.project(obs.x_m, obs.y_m)
             self._obstacle_frenet.append((s_o, reference.frenet(obs.x_m, obs.y_m, s_o)[1]))
+            psi = float(reference.heading(s_o))
+            px, py = reference.position(s_o)
+            self._obstacle_frames.append((float(px), float(py), -math.sin(psi), math.cos(psi)))
         self.road_width_m = float(road_width_m)
         self.target_speed_mps = float(target_speed_mps)
         self.params = _resolve_params(params)
@@ -253,6 +263,10 @@ class Controller:
         self._lbw0, self._ubw0 = ocp.variable_bounds(self.params, self.horizon)
         self._weights = np.array(dataclasses.astuple(ocp.cost_config(self.params)), dtype=float)
         self._lbg, self._ubg = self._constraint_bounds()
+        # per-controller buffered calls (mpcc.fastcall): no numpy <-> DM conversion per step
+        self._step_call = fastcall.BufferedFunction(self._problem.step_fn)
+        self._rollout_call = fastcall.BufferedFunction(self._problem.rollout_fn)
+        self._evaluate_call = fastcall.BufferedFunction(self._problem.fns["evaluate"])
         self.reset()
 
     # ------------------------------------------------------------------ helpers
@@ -267,31 +281,48 @@ class Controller:
 
     def _constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         tv = self.variant != "notv-ca"
-        half = 0.5 * self.road_width_m
-        hw = self.params.geometry.vehicle_half_width_m
         lb, ub = [], []
         for k in range(self.horizon):
             lb.append(np.zeros(ocp.NX))
             ub.append(np.zeros(ocp.NX))
-            a, b = ocp.stage_constraint_bounds(tv, half, hw, first_stage=k == 0)
+            a, b = ocp.stage_constraint_bounds(tv, first_stage=k == 0)
             lb.append(a)
             ub.append(b)
         return np.concatenate(lb), np.concatenate(ub)
 
-    def _rollout(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        xs = [x0]
-        for u in inputs:
-            xs.append(np.asarray(self._problem.step_fn(xs[-1], u)).ravel())
-        return np.array(xs)
+    def _reachable_bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """notv: widen the ±1 N band of stage k to what the force rates reach from x_0."""
+        diff0 = np.abs(x0[[8, 10]] - x0[[9, 11]]) / 1000.0  # kN
+        if self.variant != "notv-ca" or np.all(diff0 <= ocp.NOTV_TOLERANCE_KN):
+            return self._lbg, self._ubg
+        lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        step_kn = 2.0 * self.params.limits.wheel_force_rate_max_N_per_s * self.ts_s / 1000.0
+        rows = ocp.NX + ocp.NG_STAGE
+        for k in range(1, self.horizon):
+            reach = np.maximum(diff0 - k * step_kn, 0.0) * 1.001
+            a, b = ocp.stage_constraint_bounds(False, False, reach)
+            sl = slice(k * rows + ocp.NX, (k + 1) * rows)
+            lbg[sl], ubg[sl] = a, b
+        return lbg, ubg
 
-    def _pack(self, states: np.ndarray, inputs: np.ndarray, slacks: np.ndarray) -> np.ndarray:
+    def _rollout(self, x0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """States (N+1, 12) from x0 under the inputs (N, 5), one mapped call."""
+        (xs,) = self._rollout_call(x0, inputs.T)
+        return np.vstack([x0, xs.reshape(self.horizon, ocp.NX)])
+
+    def _pack(
+        self, states: np.ndarray, inputs: np.ndarray, slacks: np.ndarray | None = None
+    ) -> np.ndarray:
         n = self.horizon
+        if slacks is None:
+            slacks = np.zeros((n, ocp.N_SLACK))
         zx = states / ocp.X_SCALE
         zu = np.hstack([inputs, slacks]) / ocp.U_SCALE
         body = np.hstack([zx[:n], zu]).ravel()
         return np.concatenate([body, zx[n]])
 
     def _unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """States (N+1, 12), inputs (N, 5) and slacks (N, 2), SI."""
         n, nz = self.horizon, ocp.NX + ocp.NU
         body = w[: n * nz].reshape(n, nz)
         states = np.vstack([body[:, : ocp.NX], w[n * nz :]]) * ocp.X_SCALE
@@ -300,13 +331,12 @@ class Controller:
 
     def _initial_guess(self, x0: np.ndarray) -> np.ndarray:
         if self._w is None:
-            states = self._rollout(x0, np.zeros((self.horizon, ocp.NU_CTRL)))
-            return self._pack(states, np.zeros((self.horizon, ocp.NU_CTRL)),
-                              np.zeros((self.horizon, ocp.N_SLACK)))  # fmt: skip
+            inputs = np.zeros((self.horizon, ocp.NU_CTRL))
+            return self._pack(self._rollout(x0, inputs), inputs)
         states, inputs, slacks = self._unpack(self._w)
         inputs = np.vstack([inputs[1:], np.zeros((1, ocp.NU_CTRL))])  # tail: actuators held
         slacks = np.vstack([slacks[1:], slacks[-1:]])
-        last = np.asarray(self._problem.step_fn(states[-1], inputs[-1])).ravel()
+        last = self._step_call(states[-1], inputs[-1])[0].copy()
         states = np.vstack([states[1:], last])
         states[:, 6] += x0[6] - states[0, 6]  # keep the guessed progress relative to θ0
         states[0] = x0
@@ -328,12 +358,12 @@ class Controller:
         g = self.params.geometry
         moved = False
         for j, obs in enumerate(self.obstacles):
-            s_o, lat_o = self._obstacle_frenet[j]
+            _, lat_o = self._obstacle_frenet[j]
             side = self._sides.get(j)
             if side is None:
                 side = -math.copysign(1.0, lat_o) if abs(lat_o) > g.symmetry_bias_m else 1.0
-            psi = float(self.reference.heading(s_o))
-            tx, ty, nx_, ny_ = math.cos(psi), math.sin(psi), -math.sin(psi), math.cos(psi)
+            _, _, nx_, ny_ = self._obstacle_frames[j]
+            tx, ty = ny_, -nx_
             dx, dy = states[1:, 0] - obs.x_m, states[1:, 1] - obs.y_m
             lon, lat = dx * tx + dy * ty, dx * nx_ + dy * ny_
             need = obs.radius_m + g.vehicle_circle_radius_m + 0.5
@@ -354,7 +384,8 @@ class Controller:
             d = np.hypot(st[:, 0] - obs.x_m, st[:, 1] - obs.y_m)
             i = int(np.argmin(d))
             # the car's lateral offset at its closest approach, on the obstacle's normal
-            _, lat_car = self.reference.frenet(st[i, 0], st[i, 1], self._obstacle_frenet[j][0])
+            px, py, nx_, ny_ = self._obstacle_frames[j]
+            lat_car = (st[i, 0] - px) * nx_ + (st[i, 1] - py) * ny_
             if abs(lat_car - lateral) > 0.1 and d[i] < 3.0 * (obs.radius_m + 2.0):
                 self._sides[j] = 1.0 if lat_car > lateral else -1.0
         if j not in self._sides:
@@ -380,10 +411,9 @@ class Controller:
         bias = self.params.geometry.symmetry_bias_m
         for slot, j in enumerate(order):
             obs = self.obstacles[j]
-            s_o, lateral = self._obstacle_frenet[j]
+            _, lateral = self._obstacle_frenet[j]
             side = self._passing_side(j, obs, lateral)
-            psi = float(self.reference.heading(s_o))
-            nx_, ny_ = -math.sin(psi), math.cos(psi)  # left normal of the reference
+            _, _, nx_, ny_ = self._obstacle_frames[j]  # left normal of the reference
             base = ocp.P_OBS0 + 4 * slot
             p[:, base] = obs.x_m - side * bias * nx_
             p[:, base + 1] = obs.y_m - side * bias * ny_
@@ -408,13 +438,15 @@ class Controller:
         lbw, ubw = self._lbw0.copy(), self._ubw0.copy()
         lbw[: ocp.NX] = ubw[: ocp.NX] = x0 / ocp.X_SCALE
         first = self._w is None
+        lbg, ubg = self._reachable_bounds(x0)
         try:
             if self.mode == "rti":
                 sp = self.params.solver
                 iters = sp.rti_first_step_iterations if first else sp.rti_iterations
-                res = self._solver.solve(w_guess, p, lbw, ubw, self._lbg, self._ubg, iters)
+                tol = sp.rti_first_step_tolerance if first else 0.0
+                res = self._solver.solve(w_guess, p, lbw, ubw, lbg, ubg, iters, tol)
             else:
-                res = self._solver.solve(w_guess, p, lbw, ubw, self._lbg, self._ubg, self._lam_g)
+                res = self._solver.solve(w_guess, p, lbw, ubw, lbg, ubg, self._lam_g)
         except RuntimeError as exc:  # a CasADi evaluation error (NaN in a function, ...)
             log.warning("mpcc solve raised %s", exc)
             res = solvers.SolveResult(w_guess, None, False, f"error: {exc}"[:200], 0, "?")
@@ -422,7 +454,6 @@ class Controller:
         if ok:
             self._failures = 0
             self._w, self._lam_g = res.w, res.lam_g
-            states, inputs, slacks = self._unpack(res.w)
             fallback = None
         else:
             self._failures += 1
@@ -435,9 +466,9 @@ class Controller:
                 w_fb = self._safe_stop(x0)
             log.warning("mpcc step failed (%s): fallback %s", res.status, fallback)
             self._w, self._lam_g = w_fb, None
-            states, inputs, slacks = self._unpack(w_fb)
+        states, inputs, _ = self._unpack(self._w)
         self._theta = theta
-        stats = self._stats(p, order, res, fallback, ok)
+        stats, slacks = self._stats(p, order, res, fallback, ok)
         stats.solve_time_s = time.perf_counter() - t0
         plan = Plan(
             steer_rad=float(states[1, 7]),
@@ -476,22 +507,32 @@ class Controller:
             x = np.asarray(self._problem.step_fn(x, u)).ravel()
             states.append(x)
             inputs.append(u)
-        return self._pack(np.array(states), np.array(inputs), np.zeros((n, ocp.N_SLACK)))
+        return self._pack(np.array(states), np.array(inputs))
 
-    def _stats(self, p, order, res, fallback, ok) -> SolveStats:
+    def _stats(self, p, order, res, fallback, ok) -> tuple[SolveStats, np.ndarray]:
+        """The step's stats and the soft-constraint violations (N, 3) at states[0..N-1]."""
         n = self.horizon
-        w = self._w
-        res_m, _con, weights, f = self._problem.fns["evaluate"](w, p)
-        res_m, weights = np.asarray(res_m), np.asarray(weights)
-        terms = {name: float(np.sum(res_m[sl, :] ** 2)) for name, sl in ocp.RES_TERMS.items()}
-        _, _, slacks = self._unpack(w)
+        ev = self._evaluate_call
+        ev(self._w, p)
+        res_m, soft, weights, f = ev.dense(0), ev.dense(1), ev.dense(2), float(ev.res[3][0])
+        sq = res_m * res_m
+        terms = {name: float(sq[sl].sum()) for name, sl in ocp.RES_TERMS.items()}
         cfg = self.params.cost
-        slack_scaled = slacks / ocp.U_SCALE[ocp.NU_CTRL :]
+        _, _, slack_var = self._unpack(self._w)
+        s_kn = slack_var / 1000.0
+        offset = cfg.slack_linear_weight**2 / (4.0 * cfg.slack_quadratic_weight)
+        edge_pen = sq[ocp.RES_EDGE_PENALTY]
         terms["slack"] = float(
-            cfg.slack_quadratic_weight * np.sum(slack_scaled[1:] ** 2)
-            + cfg.slack_linear_weight * np.sum(slack_scaled[1:])
+            edge_pen.sum()
+            - offset * edge_pen.size
+            + cfg.slack_quadratic_weight * np.sum(s_kn**2)
+            + cfg.slack_linear_weight * np.sum(s_kn)
         )
         terms["total"] = float(f)
+        # friction and TV: the slack variables (N); edge: the largest violation per state (m)
+        edge_violation = np.maximum(soft[ocp.SOFT_ROWS["edge"]], 0.0).max(axis=0)
+        slacks = np.column_stack([slack_var, edge_violation[:n]])
+        slacks = np.vstack([slacks, [0.0, 0.0, edge_violation[n]]])
         pr = self.params.priority
         nc = ocp.N_CIRCLES
         q = np.zeros((len(self.obstacles) + ocp.N_EDGES, n))
@@ -502,10 +543,10 @@ class Controller:
         for e in range(ocp.N_EDGES):
             roots = weights[e0 + e * nc : e0 + (e + 1) * nc, 1:]
             q[len(self.obstacles) + e] = pr.edge_peak_weight * np.max(roots, axis=0) ** 2
-        smax = np.max(slacks[1:], axis=0) if n > 1 else np.zeros(3)
+        smax = slacks[1:].max(axis=0)  # states[0] is the measurement: its violation is given
         slack_max = {"friction_N": float(smax[0]), "tv_N": float(smax[1]), "edge_m": float(smax[2])}
         used = bool(smax[0] > 1.0 or smax[1] > 1.0 or smax[2] > 1e-3)
-        return SolveStats(
+        stats = SolveStats(
             solve_time_s=0.0,
             iterations=res.iterations,
             status=res.status,
@@ -518,3 +559,4 @@ class Controller:
             slack_used=used,
             param_hash=self.param_hash,
         )
+        return stats, slacks[:n]

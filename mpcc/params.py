@@ -271,6 +271,7 @@ class SolverParams(Section):
     horizon_steps: int = param(2, 200)
     sampling_time_s: float = positive()
     rti_first_step_iterations: int = param(1, 50)
+    rti_first_step_tolerance: float = param(0.0)
     rti_iterations: int = param(1, 50)
     qp_max_iterations: int = param(1, 1000)
     qp_tolerance: float = positive()

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from mpcc.fastcall import BufferedFunction
 from mpcc.ocp import NG_STAGE, NU, NX
 
 
@@ -66,6 +67,10 @@ class RtiSolver:
         self.fallback = ca.conic(
             "rti_piqp", "piqp", {"h": h_sp, "a": a_sp}, {"error_on_fail": False}
         )
+        self._h_sp, self._a_sp = h_sp, a_sp
+        # zero-copy calls on numpy buffers (mpcc.fastcall): ~1 ms per step less than DM calls
+        self._qp_data = BufferedFunction(self.qp_data)
+        self._hpipm = BufferedFunction(self.primary)
 
     def solve(
         self,
@@ -76,39 +81,53 @@ class RtiSolver:
         lbg: np.ndarray,
         ubg: np.ndarray,
         iterations: int = 1,
+        step_tolerance: float = 0.0,
     ) -> SolveResult:
+        """Up to ``iterations`` full Gauss-Newton steps from ``w_guess``; stops early once the
+        largest step component (scaled variables) is below ``step_tolerance`` (deterministic:
+        depends on the data only)."""
         w = w_guess.copy()
         total_iter = 0
         used = "hpipm"
         for _ in range(iterations):
-            h, g, a, gval = self.qp_data(w, p)
-            gval = np.asarray(gval).ravel()
-            args = {
-                "h": h,
-                "g": g,
-                "a": a,
-                "lba": lbg - gval,
-                "uba": ubg - gval,
-                "lbx": lbw - w,
-                "ubx": ubw - w,
-            }
-            ok = False
-            for name, qp in (("hpipm", self.primary), ("piqp", self.fallback)):
-                if name == "piqp":  # piqp warns about infinite rows; give it large finite ones
-                    args = {
-                        k: np.clip(v, -1e6, 1e6) if k[0] in "lu" else v for k, v in args.items()
-                    }
-                sol = qp(**args)
-                stats = qp.stats()
-                dw = np.asarray(sol["x"]).ravel()
-                total_iter += int(stats.get("iter_count", 0) or 0)
-                if stats.get("success", False) and _finite(dw):
-                    ok, used = True, name
-                    break
+            h, g, a, gval = self._qp_data(w, p)
+            qp = self._hpipm
+            qp.set("h", h)
+            qp.set("g", g)
+            qp.set("a", a)
+            qp.set("lba", lbg - gval)
+            qp.set("uba", ubg - gval)
+            qp.set("lbx", lbw - w)
+            qp.set("ubx", ubw - w)
+            qp()
+            stats = qp.stats()
+            dw = qp.res[0].copy()
+            total_iter += int(stats.get("iter_count", 0) or 0)
+            ok, used = bool(stats.get("success", False)) and _finite(dw), "hpipm"
+            if not ok:  # the robust fallback, on the ordinary (converting) call path
+                dw, it, ok = self._fallback_step(h, g, a, gval, w, lbw, ubw, lbg, ubg)
+                total_iter += it
+                used = "piqp"
             if not ok:
                 return SolveResult(w_guess, None, False, "qp_failed", total_iter, "hpipm+piqp")
             w = w + dw
+            if float(np.max(np.abs(dw))) < step_tolerance:
+                break
         return SolveResult(w, None, True, f"rti_{used}", total_iter, used)
+
+    def _fallback_step(self, h, g, a, gval, w, lbw, ubw, lbg, ubg):
+        def finite(v: np.ndarray) -> np.ndarray:  # piqp warns about infinite rows
+            return np.clip(v, -1e6, 1e6)
+
+        sol = self.fallback(
+            h=ca.DM(self._h_sp, h), g=g, a=ca.DM(self._a_sp, a),
+            lba=finite(lbg - gval), uba=finite(ubg - gval),
+            lbx=finite(lbw - w), ubx=finite(ubw - w),
+        )  # fmt: skip
+        stats = self.fallback.stats()
+        dw = np.asarray(sol["x"]).ravel()
+        ok = bool(stats.get("success", False)) and _finite(dw)
+        return dw, int(stats.get("iter_count", 0) or 0), ok
 
 
 class NlpSolver:
