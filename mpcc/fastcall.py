@@ -33,7 +33,8 @@ class BufferedFunction:
         for i in range(f.n_out()):
             sp = f.sparsity_out(i)
             rows, cols = sp.get_triplet()
-            self._dense_index.append((sp.size(), np.asarray(rows), np.asarray(cols)))
+            index = None if sp.is_dense() else (np.asarray(rows), np.asarray(cols))
+            self._dense_index.append((sp.size(), index))
 
     def __call__(self, *args: np.ndarray | float) -> list[np.ndarray]:
         """Evaluate with the given inputs (nonzeros, in order; missing ones keep their value).
@@ -61,9 +62,11 @@ class BufferedFunction:
 
     def dense(self, i: int) -> np.ndarray:
         """Result ``i`` of the last call as a dense matrix of its full shape."""
-        shape, rows, cols = self._dense_index[i]
+        shape, index = self._dense_index[i]
+        if index is None:  # dense: the nonzeros are the matrix in column-major order (a copy)
+            return self.res[i].reshape(shape[1], shape[0]).T.copy()
         out = np.zeros(shape)
-        out[rows, cols] = self.res[i]
+        out[index] = self.res[i]
         return out
 
     def stats(self) -> dict:

@@ -14,6 +14,8 @@ compiled problem is independent of the road and a new road never needs a rebuild
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,6 +47,7 @@ class Reference:
     _grid_psi: np.ndarray = field(init=False, repr=False, compare=False)
     _grid_x: np.ndarray = field(init=False, repr=False, compare=False)
     _grid_y: np.ndarray = field(init=False, repr=False, compare=False)
+    _cache: dict = field(init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -109,6 +112,12 @@ class Reference:
         return cls.from_curvature(s, kappa, x0_m=x[0], y0_m=y[0], heading0_rad=heading0)
 
     def __post_init__(self) -> None:
+        sk, kk = self.s_knots_m, self.curvature_knots_per_m
+        seg_int = 0.5 * (kk[:-1] + kk[1:]) * np.diff(sk)
+        object.__setattr__(self, "_cache", {
+            "heading_at_knots": np.concatenate([[0.0], np.cumsum(seg_int)]),
+            "slopes": np.diff(kk) / np.diff(sk),
+        })  # fmt: skip
         s0, s1 = float(self.s_knots_m[0]), float(self.s_knots_m[-1])
         n = max(2, int(np.ceil((s1 - s0) / _GRID_STEP_M)) + 1)
         grid = np.linspace(s0, s1, n)
@@ -125,6 +134,18 @@ class Reference:
         object.__setattr__(self, "_grid_psi", psi)
         object.__setattr__(self, "_grid_x", gx)
         object.__setattr__(self, "_grid_y", gy)
+        # per grid cell the Hermite cubic in t = (s - s_i)/h as Horner coefficients (x and y)
+        hh = np.diff(grid)
+        for name, val, tangent in (("hx", gx, np.cos(psi)), ("hy", gy, np.sin(psi))):
+            p0, p1, m0, m1 = val[:-1], val[1:], hh * tangent[:-1], hh * tangent[1:]
+            self._cache[name] = np.column_stack(
+                [p0, m0, -3 * p0 - 2 * m0 + 3 * p1 - m1, 2 * p0 + m0 - 2 * p1 + m1]
+            )
+        # plain-float copies for the scalar path (projection): no numpy overhead per query
+        self._cache.update(
+            grid=grid.tolist(), gx=gx.tolist(), gy=gy.tolist(), gpsi=psi.tolist(),
+            sk=sk.tolist(), kk=kk.tolist(), cum=self._cache["heading_at_knots"].tolist(),
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ queries
     @property
@@ -139,7 +160,7 @@ class Reference:
     def curvature_slope(self, s: object) -> np.ndarray:
         """dκ/ds in 1/m² (piecewise constant; zero outside the knots)."""
         s = np.asarray(s, dtype=float)
-        slopes = np.diff(self.curvature_knots_per_m) / np.diff(self.s_knots_m)
+        slopes = self._cache["slopes"]
         i = np.clip(np.searchsorted(self.s_knots_m, s, side="right") - 1, 0, slopes.size - 1)
         inside = (s >= self.s_knots_m[0]) & (s < self.s_knots_m[-1])
         return np.where(inside, slopes[i], 0.0)
@@ -147,8 +168,7 @@ class Reference:
     def _heading_inside(self, s: np.ndarray) -> np.ndarray:
         """Ψ(s) = Ψ0 + ∫κ for s within the knots (exact for piecewise-linear κ)."""
         sk, kk = self.s_knots_m, self.curvature_knots_per_m
-        seg_int = 0.5 * (kk[:-1] + kk[1:]) * np.diff(sk)
-        cum = np.concatenate([[0.0], np.cumsum(seg_int)])
+        cum = self._cache["heading_at_knots"]
         i = np.clip(np.searchsorted(sk, s, side="right") - 1, 0, sk.size - 2)
         ds = s - sk[i]
         slope = (kk[i + 1] - kk[i]) / (sk[i + 1] - sk[i])
@@ -166,17 +186,12 @@ class Reference:
         """(X_t, Y_t)(s) in m, shape (..., 2)."""
         s = np.asarray(s, dtype=float)
         g = self._grid_s
-        sc = np.clip(s, g[0], g[-1])
-        i = np.clip(np.searchsorted(g, sc, side="right") - 1, 0, g.size - 2)
-        h = g[i + 1] - g[i]
-        t = (sc - g[i]) / h
-        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
-        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
-        p0, p1 = self._grid_psi[i], self._grid_psi[i + 1]
-        x = h00 * self._grid_x[i] + h10 * h * np.cos(p0) + h01 * self._grid_x[i + 1]
-        x = x + h11 * h * np.cos(p1)
-        y = h00 * self._grid_y[i] + h10 * h * np.sin(p0) + h01 * self._grid_y[i + 1]
-        y = y + h11 * h * np.sin(p1)
+        sc = np.minimum(np.maximum(s, g[0]), g[-1])  # (np.clip is 2x slower here)
+        i = np.minimum(np.searchsorted(g, sc, side="right") - 1, g.size - 2)
+        t = (sc - g[i]) / (g[i + 1] - g[i])
+        cx, cy = self._cache["hx"][i], self._cache["hy"][i]  # (..., 4) Hermite in Horner form
+        x = ((cx[..., 3] * t + cx[..., 2]) * t + cx[..., 1]) * t + cx[..., 0]
+        y = ((cy[..., 3] * t + cy[..., 2]) * t + cy[..., 1]) * t + cy[..., 0]
         # closed-form arcs outside the knots (the end curvature held)
         for outside, s_end, x_end, y_end, psi_end, k_end in (
             (s < g[0], g[0], self._grid_x[0], self._grid_y[0], self._grid_psi[0],
@@ -184,7 +199,7 @@ class Reference:
             (s > g[-1], g[-1], self._grid_x[-1], self._grid_y[-1], self._grid_psi[-1],
              self.curvature_knots_per_m[-1]),
         ):  # fmt: skip
-            if np.any(outside):
+            if outside.any():
                 d = s - s_end
                 ax, ay = _arc(d, psi_end, k_end)
                 x = np.where(outside, x_end + ax, x)
@@ -192,12 +207,25 @@ class Reference:
         return np.stack([x, y], axis=-1)
 
     def expansion(self, s: object) -> np.ndarray:
-        """Local path data at arc lengths s for the OCP: columns (s, X, Y, Ψ, κ, dκ/ds)."""
+        """Local path data at arc lengths s for the OCP: columns (s, X, Y, Ψ, κ, dκ/ds).
+
+        The same values as :meth:`position`, :meth:`heading`, :meth:`curvature` and
+        :meth:`curvature_slope`, with one knot lookup shared by the four (called every step).
+        """
         s = np.asarray(s, dtype=float).reshape(-1)
+        sk, kk = self.s_knots_m, self.curvature_knots_per_m
+        s0, s1 = sk[0], sk[-1]
+        sc = np.minimum(np.maximum(s, s0), s1)
+        j = np.minimum(np.searchsorted(sk, sc, side="right") - 1, sk.size - 2)
+        ds = sc - sk[j]
+        slope = self._cache["slopes"][j]
+        psi = self.heading0_rad + self._cache["heading_at_knots"][j] + kk[j] * ds
+        psi += 0.5 * slope * ds * ds
+        psi += kk[0] * np.minimum(s - s0, 0.0) + kk[-1] * np.maximum(s - s1, 0.0)
+        kappa = kk[j] + slope * ds
+        dkappa = np.where((s >= s0) & (s < s1), slope, 0.0)
         p = self.position(s)
-        return np.column_stack(
-            [s, p[:, 0], p[:, 1], self.heading(s), self.curvature(s), self.curvature_slope(s)]
-        )
+        return np.column_stack([s, p[:, 0], p[:, 1], psi, kappa, dkappa])
 
     def project(self, x_m: float, y_m: float, s_guess: float | None = None,
                 window_m: float = 30.0) -> float:  # fmt: skip
@@ -214,20 +242,51 @@ class Reference:
         p = self.position(cand)
         s = float(cand[np.argmin((p[:, 0] - x_m) ** 2 + (p[:, 1] - y_m) ** 2)])
         for _ in range(4):
-            pos = self.position(s)
-            psi = float(self.heading(s))
-            k = float(self.curvature(s))
-            tx, ty = np.cos(psi), np.sin(psi)
-            dx, dy = x_m - pos[0], y_m - pos[1]
+            px, py, psi, k = self.pose(s)
+            tx, ty = math.cos(psi), math.sin(psi)
+            dx, dy = x_m - px, y_m - py
             f = dx * tx + dy * ty  # tangential offset (zero at the closest point)
             df = -1.0 + k * (dx * -ty + dy * tx)
             if abs(df) < 1e-6:
                 break
-            step = float(np.clip(-f / df, -2.0, 2.0))
+            step = min(max(-f / df, -2.0), 2.0)
             s += step
             if abs(step) < 1e-9:
                 break
         return s
+
+    def pose(self, s: float) -> tuple[float, float, float, float]:
+        """(X_t, Y_t, Ψ_t, κ) at one arc length s: the same formulas as :meth:`position`,
+        :meth:`heading` and :meth:`curvature`, on plain floats (~20x faster per point)."""
+        c = self._cache
+        grid, sk, kk = c["grid"], c["sk"], c["kk"]
+        s = float(s)
+        # curvature (linear between knots, end values held) and heading (exact integral)
+        sc = min(max(s, sk[0]), sk[-1])
+        j = min(max(bisect.bisect_right(sk, sc) - 1, 0), len(sk) - 2)
+        ds = sc - sk[j]
+        slope = (kk[j + 1] - kk[j]) / (sk[j + 1] - sk[j])
+        psi = self.heading0_rad + c["cum"][j] + kk[j] * ds + 0.5 * slope * ds * ds
+        psi += kk[0] * (s - sk[0]) if s < sk[0] else 0.0
+        psi += kk[-1] * (s - sk[-1]) if s > sk[-1] else 0.0
+        kappa = kk[0] if s <= sk[0] else kk[-1] if s >= sk[-1] else kk[j] + slope * ds
+        # position: Hermite on the quadrature grid, closed-form arcs outside it
+        gx, gy, gpsi = c["gx"], c["gy"], c["gpsi"]
+        if s < grid[0] or s > grid[-1]:
+            e = 0 if s < grid[0] else -1
+            k_end = kk[e]
+            ax, ay = _arc(np.asarray(s - grid[e]), gpsi[e], k_end)
+            return gx[e] + float(ax), gy[e] + float(ay), psi, kappa
+        i = min(max(bisect.bisect_right(grid, s) - 1, 0), len(grid) - 2)
+        h = grid[i + 1] - grid[i]
+        t = (s - grid[i]) / h
+        t2, t3 = t * t, t * t * t
+        h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2
+        c0, s0 = math.cos(gpsi[i]), math.sin(gpsi[i])
+        c1, s1 = math.cos(gpsi[i + 1]), math.sin(gpsi[i + 1])
+        x = h00 * gx[i] + h10 * h * c0 + h01 * gx[i + 1] + h11 * h * c1
+        y = h00 * gy[i] + h10 * h * s0 + h01 * gy[i + 1] + h11 * h * s1
+        return x, y, psi, kappa
 
     def frenet(self, x_m: float, y_m: float, s: float) -> tuple[float, float]:
         """(lag, lateral) offsets in m of (x, y) from the path point at s; lateral > 0 is left."""

@@ -50,3 +50,11 @@ def test_dense_restores_the_full_matrix_of_a_sparse_result() -> None:
     fast = BufferedFunction(f)
     fast(np.array([1.0, 2.0, 3.0]))
     np.testing.assert_array_equal(fast.dense(0), np.diag([1.0, 2.0, 3.0]))
+
+
+def test_dense_keeps_column_major_order_of_a_dense_result() -> None:
+    x = ca.MX.sym("x", 6)
+    f = ca.Function("f", [x], [ca.reshape(x, 2, 3)])
+    fast = BufferedFunction(f)
+    fast(np.arange(6.0))
+    np.testing.assert_array_equal(fast.dense(0), np.asarray(f(np.arange(6.0))))

@@ -104,3 +104,29 @@ def test_bad_waypoints_raise() -> None:
         Reference.from_waypoints([0.0], [0.0])
     with pytest.raises(ValueError, match="distinct"):
         Reference.from_waypoints([0.0, 0.0, 1.0], [0.0, 0.0, 1.0])
+
+
+def test_scalar_pose_agrees_with_the_vectorised_queries() -> None:
+    """Reference.pose (plain floats, used by the projection) = position/heading/curvature,
+    inside the knots, on the knots and on the closed-form arcs outside them."""
+    ref = Reference.from_curvature(
+        [0.0, 20.0, 50.0, 80.0], [0.0, 0.02, -0.01, 0.005], x0_m=3.0, y0_m=-1.0, heading0_rad=0.3
+    )
+    rng = np.random.default_rng(0)
+    for s in np.concatenate([rng.uniform(-30.0, 120.0, 500), [0.0, 20.0, 50.0, 80.0]]):
+        x, y, psi, kappa = ref.pose(s)
+        pos = ref.position(s)
+        assert abs(x - pos[0]) < 1e-12 and abs(y - pos[1]) < 1e-12
+        assert abs(psi - float(ref.heading(s))) < 1e-12
+        assert abs(kappa - float(ref.curvature(s))) < 1e-12
+
+
+def test_expansion_columns_are_the_path_queries() -> None:
+    ref = Reference.from_curvature([0.0, 20.0, 50.0], [0.01, -0.02, 0.0], heading0_rad=-0.4)
+    s = np.concatenate([np.linspace(-15.0, 70.0, 341), [0.0, 20.0, 50.0]])
+    e = ref.expansion(s)
+    np.testing.assert_array_equal(e[:, 0], s)
+    np.testing.assert_allclose(e[:, 1:3], ref.position(s), atol=1e-12)
+    np.testing.assert_allclose(e[:, 3], ref.heading(s), atol=1e-12)
+    np.testing.assert_allclose(e[:, 4], ref.curvature(s), atol=1e-12)
+    np.testing.assert_allclose(e[:, 5], ref.curvature_slope(s), atol=1e-12)
