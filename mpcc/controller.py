@@ -19,11 +19,9 @@ Design decisions (see also README "Controller"):
   left (deterministic). The obstacle is shifted by ``symmetry_bias_m`` away from that side and
   inflated by as much, so clearance on the passing side is unchanged while an obstacle exactly
   on the centre line no longer gives a zero lateral gradient (the braking-to-a-stop minimum).
-- **Slack**: friction circle and anti-redundancy TV constraints are soft (one slack each per
-  stage, quadratic plus linear penalty); the road edge is a penalty q₂m² + q₁m on its violation
-  m (the same penalty with the slack eliminated in closed form,
-  :func:`mpcc.ocp.soft_penalty_residual`). ``plan.slacks`` holds the friction and TV slacks and
-  the edge violation per stage, ``stats.slack_max`` the largest.
+- **Slack**: friction circle, anti-redundancy TV and road-edge constraints are soft (one slack
+  each per stage, quadratic plus linear penalty); ``plan.slacks`` holds them per stage,
+  ``stats.slack_max`` the largest used.
 - **Failures** never raise: the shifted previous plan is used, and after
   ``solver.max_consecutive_failures`` (K = 3 by default) consecutive failures a straight-line
   safe stop (steering back to zero, equal braking on each axle, all rate-limited).
@@ -132,7 +130,7 @@ class Plan:
     inputs: np.ndarray  # (N, 5), mpcc.model.INPUT_NAMES, SI
     time_s: np.ndarray  # (N+1,), relative to the measurement
     stats: SolveStats
-    # (N, 3) at states[0..N-1]: friction and TV slacks (N), road-edge violation (m)
+    # (N, 3) at states[0..N-1]: friction and TV slacks (N), road-edge slack (m)
     slacks: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
@@ -378,6 +376,9 @@ class Controller:
         return self._pack(states, inputs, slacks) if moved else w
 
     def _passing_side(self, j: int, obs: Obstacle, lateral: float) -> float:
+        """+1 (left) or −1 (right): the side the last plan passes on, else away from the
+        obstacle, else left. (A room check, never choosing a side without room between the
+        obstacle and the edge, was tried twice and made the 60 km/h runs worse: see README.)"""
         bias = self.params.geometry.symmetry_bias_m
         if self._last_plan is not None:
             st = self._last_plan.states
@@ -510,29 +511,21 @@ class Controller:
         return self._pack(np.array(states), np.array(inputs))
 
     def _stats(self, p, order, res, fallback, ok) -> tuple[SolveStats, np.ndarray]:
-        """The step's stats and the soft-constraint violations (N, 3) at states[0..N-1]."""
+        """The step's stats and the slacks (N, 3) at states[0..N-1] (SI)."""
         n = self.horizon
         ev = self._evaluate_call
         ev(self._w, p)
-        res_m, soft, weights, f = ev.dense(0), ev.dense(1), ev.dense(2), float(ev.res[3][0])
+        res_m, weights, f = ev.dense(0), ev.dense(1), float(ev.res[2][0])
         sq = res_m * res_m
         terms = {name: float(sq[sl].sum()) for name, sl in ocp.RES_TERMS.items()}
         cfg = self.params.cost
-        _, _, slack_var = self._unpack(self._w)
-        s_kn = slack_var / 1000.0
-        offset = cfg.slack_linear_weight**2 / (4.0 * cfg.slack_quadratic_weight)
-        edge_pen = sq[ocp.RES_EDGE_PENALTY]
+        _, _, slacks = self._unpack(self._w)
+        s_scaled = slacks / ocp.U_SCALE[ocp.NU_CTRL :]
         terms["slack"] = float(
-            edge_pen.sum()
-            - offset * edge_pen.size
-            + cfg.slack_quadratic_weight * np.sum(s_kn**2)
-            + cfg.slack_linear_weight * np.sum(s_kn)
+            cfg.slack_quadratic_weight * np.sum(s_scaled**2)
+            + cfg.slack_linear_weight * np.sum(s_scaled)
         )
         terms["total"] = float(f)
-        # friction and TV: the slack variables (N); edge: the largest violation per state (m)
-        edge_violation = np.maximum(soft[ocp.SOFT_ROWS["edge"]], 0.0).max(axis=0)
-        slacks = np.column_stack([slack_var, edge_violation[:n]])
-        slacks = np.vstack([slacks, [0.0, 0.0, edge_violation[n]]])
         pr = self.params.priority
         nc = ocp.N_CIRCLES
         q = np.zeros((len(self.obstacles) + ocp.N_EDGES, n))
@@ -543,7 +536,7 @@ class Controller:
         for e in range(ocp.N_EDGES):
             roots = weights[e0 + e * nc : e0 + (e + 1) * nc, 1:]
             q[len(self.obstacles) + e] = pr.edge_peak_weight * np.max(roots, axis=0) ** 2
-        smax = slacks[1:].max(axis=0)  # states[0] is the measurement: its violation is given
+        smax = slacks[1:].max(axis=0)  # states[0] is the measurement: its slack is given
         slack_max = {"friction_N": float(smax[0]), "tv_N": float(smax[1]), "edge_m": float(smax[2])}
         used = bool(smax[0] > 1.0 or smax[1] > 1.0 or smax[2] > 1e-3)
         stats = SolveStats(
@@ -559,4 +552,4 @@ class Controller:
             slack_used=used,
             param_hash=self.param_hash,
         )
-        return stats, slacks[:n]
+        return stats, slacks

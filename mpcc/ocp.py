@@ -8,22 +8,20 @@ Structure (multiple shooting, N stages, RK2 of the double-track model):
 
 - decision variables, scaled (forces in kN, force rates in kN/s), ordered
   ``w = [x0 u0 x1 u1 … x_{N-1} u_{N-1} x_N]`` with ``u_k = [δ̇, Ḟx_fl, Ḟx_fr, Ḟx_rl, Ḟx_rr,
-  s_fric, s_tv]`` (the last two are non-negative slacks);
+  s_fric, s_tv, s_edge]`` (the last three are non-negative slacks);
 - constraints ordered ``[gap0 con0 gap1 con1 …]`` (the layout hpipm and fatrop detect): friction
-  circle (8 rows, slack s_fric), anti-redundancy TV (4 rows, slack s_tv), the axle force
-  differences F_l − F_r (2 rows, ±1 N in the ``notv-ca`` variant, inactive otherwise);
-- cost ``Σ_k ‖r_k(x_k, u_k, p_k)‖² + ‖r_N(x_N, p_N)‖²``: every term is a squared residual, so
-  Gauss-Newton (RTI) and the exact Hessian (converged) see the same problem. The priority weights
-  enter as square roots on the residuals (eq. J_obs; :func:`priority_root`).
-- soft constraints: friction and TV rows with a slack each (q₂s² + q₁s); the road edge (the
-  car's half-width inside the edge at the front and rear circle) as a penalty residual
-  (:func:`soft_penalty_residual`): q₂m² + q₁m of its violation m = max(0, c), the slack
-  formulation with the slack eliminated in closed form. The edge needs no slack variable because
-  the edge priority cost already rises in the 0.5 m before it, so the Gauss-Newton QP sees the
-  edge coming; the friction and TV rows keep their slacks because a penalty that is flat while
-  a row is inactive let the single RTI QP overshoot them by kN (tried: a straight road ended
-  with 3 kN of torque vectoring). One slack and 6 rows fewer per stage: hpipm 2.2 instead of
-  3.1 ms per QP on the benchmark's QPs. The edge penalty acts on x_N too.
+  circle (8 rows, slack s_fric), anti-redundancy TV (4 rows, s_tv), the axle force differences
+  F_l − F_r (2 rows, ±1 N in the ``notv-ca`` variant, inactive otherwise), the road edge (4 rows,
+  s_edge: the front and rear circle centres at the left and right edge; the centre circle's
+  lateral offset is their mean, so its rows were redundant and are left out);
+- cost ``Σ_k ‖r_k(x_k, u_k, p_k)‖² + l·s_k + ‖r_N(x_N, p_N)‖²``: every term is a squared
+  residual, so Gauss-Newton (RTI) and the exact Hessian (converged) see the same problem. The
+  priority weights enter as square roots on the residuals (eq. J_obs; :func:`priority_root`).
+- soft constraints keep slack variables: a penalty on the violation alone (the slack eliminated
+  in closed form, 5 inputs instead of 8 per stage, hpipm ~2x faster) was tried and reverted: it
+  is flat while a row is inactive, so the single Gauss-Newton QP of RTI does not see a row until
+  the previous plan violates it; it overshot the friction and TV rows by kN on a straight road
+  and pushed the MuJoCo car 0.4 m past the road-edge margin at 60-65 km/h.
 
 Per-stage parameters ``p_k``: the local reference expansion (θ̄, X̄, Ȳ, Ψ̄, κ̄, κ̄'), the desired
 speed, the road half-width, the variant flags and the obstacles (centre, radius, active).
@@ -40,20 +38,18 @@ from mpcc import model as vehicle_model
 
 NX = 12
 NU_CTRL = 5
-N_SLACK = 2  # friction circle, anti-redundancy TV
+N_SLACK = 3  # friction circle, anti-redundancy TV, road edge
 NU = NU_CTRL + N_SLACK
-SOFT_TYPES = ("friction", "tv", "edge")  # soft-constraint groups (violations reported per group)
 N_OBS_MAX = 4  # obstacles handled at once (the nearest ones are chosen when there are more)
 N_CIRCLES = 3  # vehicle shape: circles at -offset, 0, +offset along the body x axis
 N_EDGES = 2  # left, right road edge
-NG_STAGE = 8 + 4 + 2  # friction (8), TV (4), axle force differences F_l − F_r (2), in kN
+NG_STAGE = 8 + 4 + 2 + 4  # friction (8), TV (4), F_l − F_r (2), all in kN; road edge (4, m)
 CON_NOTV = slice(12, 14)
 # soft rows c(x) ≤ 0 of one state: friction (8, kN), anti-redundancy TV (4, kN), road edge
 # (4, m: front and rear circle at the left and right edge; the centre circle's lateral offset is
 # their mean, so it never binds alone)
 SOFT_ROWS = {"friction": slice(0, 8), "tv": slice(8, 12), "edge": slice(12, 16)}
 N_SOFT = 16
-EDGE_SMOOTHING_M = 0.01  # ε of the smooth max(0, c) of the edge penalty
 NP_REF = 6
 P_VDES, P_HALFWIDTH, P_TV, P_CA = 6, 7, 8, 9
 P_OBS0 = 10
@@ -61,7 +57,7 @@ P_W0 = P_OBS0 + 4 * N_OBS_MAX  # the cost weights and footprint (CostConfig, in 
 
 # scaling of the decision variables: variable = scale * scaled variable (forces in kN)
 X_SCALE = np.array([1.0] * 8 + [1000.0] * 4)
-U_SCALE = np.array([1.0] + [1000.0] * 4 + [1000.0, 1000.0])
+U_SCALE = np.array([1.0] + [1000.0] * 4 + [1000.0, 1000.0, 1.0])
 
 # residual layout of one stage (for the cost-term report)
 RES_TERMS = {
@@ -75,8 +71,7 @@ RES_TERMS = {
     "edge": slice(12 + N_OBS_MAX * N_CIRCLES, 12 + N_OBS_MAX * N_CIRCLES + N_EDGES * N_CIRCLES),
 }
 N_RES = 12 + (N_OBS_MAX + N_EDGES) * N_CIRCLES
-RES_EDGE_PENALTY = slice(N_RES, N_RES + 4)  # the edge penalty residuals follow, then the slacks
-RES_SLACK = slice(N_RES + 4, N_RES + 4 + N_SLACK)
+RES_SLACK = slice(N_RES, N_RES + N_SLACK)  # the slacks' quadratic penalty follows
 
 NOTV_INACTIVE_KN = 10.0
 NOTV_TOLERANCE_KN = 1e-3  # |F_l − F_r| ≤ 1 N on each axle in the notv variant (an inequality
@@ -178,7 +173,7 @@ class StageFunctions:
         cfg = CostConfig(*(p[P_W0 + i] for i in range(len(COST_FIELDS))))
         x = zx * X_SCALE
         u = zu[:NU_CTRL] * U_SCALE[:NU_CTRL]
-        s_fric, s_tv = zu[NU_CTRL], zu[NU_CTRL + 1]
+        s_fric, s_tv, s_edge = zu[NU_CTRL], zu[NU_CTRL + 1], zu[NU_CTRL + 2]
         step = vehicle_model.rk2_step(params, ts_s)
         x_next = step(x, u)
         self.dynamics = ca.Function(
@@ -239,40 +234,24 @@ class StageFunctions:
             soft += [n - margin, -n - margin]
         soft_v = ca.vertcat(*soft)
         assert soft_v.shape[0] == N_SOFT
-        self.soft = ca.Function("stage_soft", [zx, p], [soft_v], ["zx", "p"], ["c"])
-        edge_c = soft_v[SOFT_ROWS["edge"]]
-        pen = soft_penalty_residual(edge_c, EDGE_SMOOTHING_M, cfg.q_slack2, cfg.q_slack1)
         slack_quad = ca.sqrt(cfg.q_slack2) * zu[NU_CTRL:]
         self.residual = ca.Function(
-            "stage_res", [zx, zu, p], [ca.vertcat(res_v, pen, slack_quad)],
-            ["zx", "zu", "p"], ["r"],
-        )  # fmt: skip
-        # Σ r² of the penalty rows exceeds Σ (q₂m² + q₁m) by this constant: subtracted
-        self.penalty_offset = ca.Function(
-            "stage_pen_offset", [p], [edge_c.shape[0] * cfg.q_slack1**2 / (4.0 * cfg.q_slack2)]
+            "stage_res", [zx, zu, p], [ca.vertcat(res_v, slack_quad)], ["zx", "zu", "p"], ["r"]
         )
         lin = ca.vertcat(ca.DM.zeros(NX + NU_CTRL), cfg.q_slack1 * ca.DM.ones(N_SLACK))
         self.linear_cost = ca.Function("stage_lin", [p], [lin], ["p"], ["l"])
         self.weights = ca.Function("stage_w", [zx, p], [ca.vertcat(*weights)], ["zx", "p"], ["w"])
 
-        # ---- rows: friction circle and TV with their slacks, the axle force differences ---
-        slacked = ca.vertcat(soft_v[SOFT_ROWS["friction"]] - s_fric, soft_v[SOFT_ROWS["tv"]] - s_tv)
-        con_v = ca.vertcat(slacked, fx_kn[0] - fx_kn[1], fx_kn[2] - fx_kn[3])
+        # ---- rows: the soft rows with their slacks and the axle force differences ---------
+        con_v = ca.vertcat(
+            soft_v[SOFT_ROWS["friction"]] - s_fric,
+            soft_v[SOFT_ROWS["tv"]] - s_tv,
+            fx_kn[0] - fx_kn[1],
+            fx_kn[2] - fx_kn[3],
+            soft_v[SOFT_ROWS["edge"]] - s_edge,
+        )
         assert con_v.shape[0] == NG_STAGE
         self.constraints = ca.Function("stage_con", [zx, zu, p], [con_v], ["zx", "zu", "p"], ["c"])
-
-
-def soft_penalty_residual(c, eps, q2, q1):
-    """Residual ρ with ρ² = q₂m² + q₁m + q₁²/(4q₂) for the violation m = max(0, c) of c ≤ 0.
-
-    m is smoothed as (c + √(c² + ε²))/2 (C^∞; m = ε/2 at c = 0, → 0 inside): the penalty
-    q₂s² + q₁s of a slack s ≥ c, s ≥ 0, minimised over s in closed form. Works on casadi and
-    numpy values; the constant q₁²/(4q₂) does not change the optimum and is subtracted from the
-    reported cost.
-    """
-    sqrt = np.sqrt if isinstance(c, float | np.ndarray) else ca.sqrt
-    m = 0.5 * (c + sqrt(c**2 + eps**2))
-    return sqrt(q2) * m + q1 / (2.0 * sqrt(q2))
 
 
 def variable_bounds(params: object, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -343,9 +322,8 @@ class ProblemGraph:
         fdyn = stage.dynamics(zx, zu)
         r = stage.residual(zx, zu, p)
         c = stage.constraints(zx, zu, p)
-        offset = stage.penalty_offset(p)
         lin = stage.linear_cost(p)
-        f_stage = ca.sumsqr(r) + ca.dot(lin, z) - offset
+        f_stage = ca.sumsqr(r) + ca.dot(lin, z)
         jr = ca.jacobian(r, z)
         # stage blocks (SX, code-generated once, called N times)
         s_dyn = ca.Function(
@@ -370,12 +348,11 @@ class ProblemGraph:
             ["hess"],
         )
         s_eval = ca.Function(
-            "s_eval", [zx, zu, p], [r, stage.weights(zx, p), stage.soft(zx, p)],
-            ["zx", "zu", "p"], ["r", "w", "soft"],
+            "s_eval", [zx, zu, p], [r, stage.weights(zx, p)], ["zx", "zu", "p"], ["r", "w"],
         )  # fmt: skip
-        # terminal stage: the state's residuals and the edge penalty (no input, no slack)
-        r_n = stage.residual(zx, ca.DM.zeros(NU), p)[: N_RES + 4]
-        f_n = ca.sumsqr(r_n) - offset
+        # terminal stage: the state's residuals (no input, no slack, no rows)
+        r_n = stage.residual(zx, ca.DM.zeros(NU), p)[:N_RES]
+        f_n = ca.sumsqr(r_n)
         jr_n = ca.jacobian(r_n, zx)
         t_gn = ca.Function(
             "t_gn",
@@ -390,7 +367,7 @@ class ProblemGraph:
         )  # fmt: skip
         t_eval = ca.Function(
             "t_eval", [zx, p],
-            [ca.vertcat(r_n, ca.DM.zeros(N_SLACK)), stage.weights(zx, p), stage.soft(zx, p)],
+            [ca.vertcat(r_n, ca.DM.zeros(N_SLACK)), stage.weights(zx, p)],
         )  # fmt: skip
 
         # ---- horizon (MX) ----------------------------------------------------------------
@@ -456,12 +433,11 @@ class ProblemGraph:
             "nlp_hess_gn", [w, pv, mf, mg], [mf * ca.triu(h_gn)],
             ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"],
         )  # fmt: skip
-        rk, wk, sk = s_eval.map(n, "serial")(zxs, zus, ps)
-        rN, wN, sN = t_eval(x_last, p_last)
+        rk, wk = s_eval.map(n, "serial")(zxs, zus, ps)
+        rN, wN = t_eval(x_last, p_last)
         self.evaluate = ca.Function(
-            "evaluate", [w, pv],
-            [ca.horzcat(rk, rN), ca.horzcat(sk, sN), ca.horzcat(wk, wN), f_total],
-            ["w", "p"], ["res", "soft", "weights", "f"],
+            "evaluate", [w, pv], [ca.horzcat(rk, rN), ca.horzcat(wk, wN), f_total],
+            ["w", "p"], ["res", "weights", "f"],
         )  # fmt: skip
 
     def functions(self) -> list[ca.Function]:
