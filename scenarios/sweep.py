@@ -312,6 +312,9 @@ def main(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("interrupted: partial results in sweep.json", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except ValueError as exc:  # the plant or controller rejected a parameter (as run/reproduce)
+        error(f"sweep failed: {exc}")
+        return EXIT_BAD_INPUT
     except Exception as exc:  # building the plant or the controller failed: say so, no traceback
         error(f"sweep failed: {type(exc).__name__}: {exc}")
         return EXIT_ERROR

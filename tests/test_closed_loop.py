@@ -304,3 +304,16 @@ def test_friction_utilisation_is_the_share_of_mu_fz_used() -> None:
     s = build_summary(log)
     assert s["peak_friction_utilisation"] == pytest.approx(1.0)
     assert s["time_at_friction_limit_s"] == pytest.approx(5 * 0.05)
+
+
+def test_sweep_reports_a_rejected_parameter_as_bad_input(monkeypatch, capsys) -> None:
+    """run, reproduce and sweep share one exit-code ladder: a parameter the plant or the
+    controller rejects (ValueError) is bad input, exit 2, with the message and no traceback."""
+    import scenarios.sweep as sweep_module
+
+    def rejecting_sweep(*args, **kwargs):
+        raise ValueError("road_width_m = 1.0 is narrower than the car")
+
+    monkeypatch.setattr(sweep_module, "sweep", rejecting_sweep)
+    assert cli_main(["sweep", "--no-progress"]) == 2
+    assert "narrower than the car" in capsys.readouterr().err
