@@ -9,10 +9,19 @@ Structure (multiple shooting, N stages, RK2 of the double-track model):
 - decision variables, scaled (forces in kN, force rates in kN/s), ordered
   ``w = [x0 u0 x1 u1 … x_{N-1} u_{N-1} x_N]`` with ``u_k = [δ̇, Ḟx_fl, Ḟx_fr, Ḟx_rl, Ḟx_rr,
   s_fric, s_tv, s_edge]`` (the last three are non-negative slacks);
-- constraints ordered ``[gap0 con0 gap1 con1 …]`` (the layout hpipm and fatrop detect);
+- constraints ordered ``[gap0 con0 gap1 con1 …]`` (the layout hpipm and fatrop detect): friction
+  circle (8 rows, slack s_fric), anti-redundancy TV (4 rows, s_tv), the axle force differences
+  F_l − F_r (2 rows, ±1 N in the ``notv-ca`` variant, inactive otherwise), the road edge (4 rows,
+  s_edge: the front and rear circle centres at the left and right edge; the centre circle's
+  lateral offset is their mean, so its rows were redundant and are left out);
 - cost ``Σ_k ‖r_k(x_k, u_k, p_k)‖² + l·s_k + ‖r_N(x_N, p_N)‖²``: every term is a squared
   residual, so Gauss-Newton (RTI) and the exact Hessian (converged) see the same problem. The
   priority weights enter as square roots on the residuals (eq. J_obs; :func:`priority_root`).
+- soft constraints keep slack variables: a penalty on the violation alone (the slack eliminated
+  in closed form, 5 inputs instead of 8 per stage, hpipm ~2x faster) was tried and reverted: it
+  is flat while a row is inactive, so the single Gauss-Newton QP of RTI does not see a row until
+  the previous plan violates it; it overshot the friction and TV rows by kN on a straight road
+  and pushed the MuJoCo car 0.4 m past the road-edge margin at 60-65 km/h.
 
 Per-stage parameters ``p_k``: the local reference expansion (θ̄, X̄, Ȳ, Ψ̄, κ̄, κ̄'), the desired
 speed, the road half-width, the variant flags and the obstacles (centre, radius, active).
@@ -34,7 +43,13 @@ NU = NU_CTRL + N_SLACK
 N_OBS_MAX = 4  # obstacles handled at once (the nearest ones are chosen when there are more)
 N_CIRCLES = 3  # vehicle shape: circles at -offset, 0, +offset along the body x axis
 N_EDGES = 2  # left, right road edge
-NG_STAGE = 8 + 4 + 2 + 2 * N_CIRCLES  # friction (8), TV (4), no-TV (2), road edge (6)
+NG_STAGE = 8 + 4 + 2 + 4  # friction (8), TV (4), F_l − F_r (2), all in kN; road edge (4, m)
+CON_NOTV = slice(12, 14)
+# soft rows c(x) ≤ 0 of one state: friction (8, kN), anti-redundancy TV (4, kN), road edge
+# (4, m: front and rear circle at the left and right edge; the centre circle's lateral offset is
+# their mean, so it never binds alone)
+SOFT_ROWS = {"friction": slice(0, 8), "tv": slice(8, 12), "edge": slice(12, 16)}
+N_SOFT = 16
 NP_REF = 6
 P_VDES, P_HALFWIDTH, P_TV, P_CA = 6, 7, 8, 9
 P_OBS0 = 10
@@ -56,11 +71,7 @@ RES_TERMS = {
     "edge": slice(12 + N_OBS_MAX * N_CIRCLES, 12 + N_OBS_MAX * N_CIRCLES + N_EDGES * N_CIRCLES),
 }
 N_RES = 12 + (N_OBS_MAX + N_EDGES) * N_CIRCLES
-# constraint rows of one stage
-CON_FRICTION = slice(0, 8)
-CON_TV = slice(8, 12)
-CON_NOTV = slice(12, 14)
-CON_EDGE = slice(14, 14 + 2 * N_CIRCLES)
+RES_SLACK = slice(N_RES, N_RES + N_SLACK)  # the slacks' quadratic penalty follows
 
 NOTV_INACTIVE_KN = 10.0
 NOTV_TOLERANCE_KN = 1e-3  # |F_l − F_r| ≤ 1 N on each axle in the notv variant (an inequality
@@ -204,6 +215,25 @@ class StageFunctions:
                 res.append(ca.sqrt(cfg.p_edge) * ca_flag * root * (dist - cfg.d_sft_edge))
         res_v = ca.vertcat(*res)
         assert res_v.shape[0] == N_RES
+
+        # ---- soft constraints (paper: friction circle, anti-redundancy TV, road boundary) -
+        fz = vehicle_model.vertical_loads(x, params)
+        fz = [fz[i] for i in range(4)]
+        fx_kn = [zx[8 + i] for i in range(4)]
+        cap = lim.friction_safety_factor * params.tyre.friction
+        soft = []
+        for i in range(4):  # |F_x,ij| ≤ S_f μ F_z,ij
+            soft += [fx_kn[i] - cap * fz[i] / 1000.0, -fx_kn[i] - cap * fz[i] / 1000.0]
+        t_s = lim.tv_load_difference_factor
+        for l_, r_ in ((0, 1), (2, 3)):  # |F_x,l − F_x,r| ≤ T_s |F_z,l − F_z,r| per axle
+            allowed = t_s * _smooth_abs((fz[l_] - fz[r_]) / 1000.0, 0.01)
+            diff = fx_kn[l_] - fx_kn[r_]
+            soft += [diff - allowed, -diff - allowed]
+        margin = half - cfg.half_width  # the car's half-width kept inside the edge (ERRATA 9)
+        for n in (lateral[0], lateral[2]):
+            soft += [n - margin, -n - margin]
+        soft_v = ca.vertcat(*soft)
+        assert soft_v.shape[0] == N_SOFT
         slack_quad = ca.sqrt(cfg.q_slack2) * zu[NU_CTRL:]
         self.residual = ca.Function(
             "stage_res", [zx, zu, p], [ca.vertcat(res_v, slack_quad)], ["zx", "zu", "p"], ["r"]
@@ -212,26 +242,14 @@ class StageFunctions:
         self.linear_cost = ca.Function("stage_lin", [p], [lin], ["p"], ["l"])
         self.weights = ca.Function("stage_w", [zx, p], [ca.vertcat(*weights)], ["zx", "p"], ["w"])
 
-        # ---- constraints (paper: friction circle, anti-redundancy TV, road boundary) ------
-        fz = vehicle_model.vertical_loads(x, params)
-        fz = [fz[i] for i in range(4)]
-        fx_kn = [zx[8 + i] for i in range(4)]
-        cap = lim.friction_safety_factor * params.tyre.friction
-        con = []
-        for i in range(4):
-            con += [
-                fx_kn[i] - cap * fz[i] / 1000.0 - s_fric,
-                -fx_kn[i] - cap * fz[i] / 1000.0 - s_fric,
-            ]
-        t_s = lim.tv_load_difference_factor
-        for l_, r_ in ((0, 1), (2, 3)):
-            allowed = t_s * _smooth_abs((fz[l_] - fz[r_]) / 1000.0, 0.01)
-            diff = fx_kn[l_] - fx_kn[r_]
-            con += [diff - allowed - s_tv, -diff - allowed - s_tv]
-        con += [fx_kn[0] - fx_kn[1], fx_kn[2] - fx_kn[3]]
-        for n in lateral:
-            con += [n - s_edge, -n - s_edge]
-        con_v = ca.vertcat(*con)
+        # ---- rows: the soft rows with their slacks and the axle force differences ---------
+        con_v = ca.vertcat(
+            soft_v[SOFT_ROWS["friction"]] - s_fric,
+            soft_v[SOFT_ROWS["tv"]] - s_tv,
+            fx_kn[0] - fx_kn[1],
+            fx_kn[2] - fx_kn[3],
+            soft_v[SOFT_ROWS["edge"]] - s_edge,
+        )
         assert con_v.shape[0] == NG_STAGE
         self.constraints = ca.Function("stage_con", [zx, zu, p], [con_v], ["zx", "zu", "p"], ["c"])
 
@@ -255,19 +273,25 @@ def variable_bounds(params: object, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def stage_constraint_bounds(
-    tv: bool, road_half_width_m: float, vehicle_half_width_m: float, first_stage: bool
+    tv: bool, first_stage: bool, reachable_difference_kN: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds of one stage's constraint rows (the variant switches the no-TV rows)."""
-    inf = np.inf
-    lb = -inf * np.ones(NG_STAGE)
+    """Bounds of one stage's rows F_fl − F_fr, F_rl − F_rr in kN (the variant switches them).
+
+    ``reachable_difference_kN`` (notv only): the smallest |F_l − F_r| per axle the rate limits
+    let this stage reach from the measured forces; the ±1 N band is widened to it, so a start
+    with unequal forces stays feasible.
+    """
+    lb = -np.inf * np.ones(NG_STAGE)
     ub = np.zeros(NG_STAGE)
     if tv or first_stage:  # x_0 is measured: its left/right forces are what they are
         # finite but never active (|F_l − F_r| ≤ 7.2 kN by the force bounds): a row with two
         # infinite bounds gives IPOPT a free slack without curvature, a singular KKT matrix
-        lb[CON_NOTV], ub[CON_NOTV] = -NOTV_INACTIVE_KN, NOTV_INACTIVE_KN
+        band = NOTV_INACTIVE_KN * np.ones(2)
     else:
-        lb[CON_NOTV], ub[CON_NOTV] = -NOTV_TOLERANCE_KN, NOTV_TOLERANCE_KN
-    ub[CON_EDGE] = road_half_width_m - vehicle_half_width_m
+        band = NOTV_TOLERANCE_KN * np.ones(2)
+        if reachable_difference_kN is not None:
+            band = np.maximum(band, reachable_difference_kN)
+    lb[CON_NOTV], ub[CON_NOTV] = -band, band
     return lb, ub
 
 
@@ -326,9 +350,9 @@ class ProblemGraph:
             ["hess", "grad"],
         )
         s_eval = ca.Function(
-            "s_eval", [zx, zu, p], [r, stage.weights(zx, p)], ["zx", "zu", "p"], ["r", "w"]
-        )
-        # terminal stage: state residuals only (no input, no slack)
+            "s_eval", [zx, zu, p], [r, stage.weights(zx, p)], ["zx", "zu", "p"], ["r", "w"],
+        )  # fmt: skip
+        # terminal stage: the state's residuals (no input, no slack, no rows)
         r_n = stage.residual(zx, ca.DM.zeros(NU), p)[:N_RES]
         f_n = ca.sumsqr(r_n)
         jr_n = ca.jacobian(r_n, zx)
@@ -344,8 +368,9 @@ class ProblemGraph:
             ["zx", "p", "lam_f"], ["hess", "grad"],
         )  # fmt: skip
         t_eval = ca.Function(
-            "t_eval", [zx, p], [ca.vertcat(r_n, ca.DM.zeros(N_SLACK)), stage.weights(zx, p)]
-        )
+            "t_eval", [zx, p],
+            [ca.vertcat(r_n, ca.DM.zeros(N_SLACK)), stage.weights(zx, p)],
+        )  # fmt: skip
 
         # ---- horizon (MX) ----------------------------------------------------------------
         w = ca.MX.sym("w", self.nw)
@@ -436,8 +461,8 @@ class ProblemGraph:
         rk, wk = s_eval.map(n, "serial")(zxs, zus, ps)
         rN, wN = t_eval(x_last, p_last)
         self.evaluate = ca.Function(
-            "evaluate", [w, pv], [ca.horzcat(rk, rN), cv, ca.horzcat(wk, wN), f_total],
-            ["w", "p"], ["res", "con", "weights", "f"],
+            "evaluate", [w, pv], [ca.horzcat(rk, rN), ca.horzcat(wk, wN), f_total],
+            ["w", "p"], ["res", "weights", "f"],
         )  # fmt: skip
 
     def functions(self) -> list[ca.Function]:
