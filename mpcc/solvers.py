@@ -170,7 +170,8 @@ class NlpSolver:
             if solver_params.wall_time_limit_s > 0:
                 log.warning("fatrop has no wall-clock limit: only its IPOPT rescue gets one")
             opts = self._fatrop_options(n, solver_params)
-            self._fatrop = ca.nlpsol("mpcc_fatrop", "fatrop", self._nlp, opts)
+            # zero-copy calls on numpy buffers (mpcc.fastcall): ~1 ms per solve less
+            self._fatrop = BufferedFunction(ca.nlpsol("mpcc_fatrop", "fatrop", self._nlp, opts))
             self._scale = solver_params.fatrop_objective_scale
             self._weights = objective_weight_index(n)
         self._rescue = self.name == "ipopt" or solver_params.fatrop_ipopt_rescue
@@ -270,7 +271,7 @@ class NlpSolver:
 
     @staticmethod
     def _run(
-        solver: ca.Function,
+        solver: ca.Function | BufferedFunction,
         name: str,
         args: dict,
         w_guess: np.ndarray,
@@ -278,7 +279,14 @@ class NlpSolver:
         ubg: np.ndarray,
     ) -> SolveResult:
         try:
-            sol = solver(**args)
+            if isinstance(solver, BufferedFunction):
+                for key, value in args.items():
+                    solver.set(key, value)
+                res = solver()
+                names = solver.function.name_out()
+                sol = {key: r.copy() for key, r in zip(names, res, strict=True)}
+            else:
+                sol = solver(**args)
         except RuntimeError as exc:  # e.g. a NaN in a function evaluation
             return SolveResult(w_guess, None, False, f"{name} error: {exc}"[:200], 0, name)
         stats = solver.stats()
