@@ -212,7 +212,8 @@ class NlpSolver:
             "max_iter": solver_params.nlp_max_iterations,
             "tol": solver_params.nlp_tolerance,
             # warm start: a small initial barrier (of the scaled objective); 1e-2: 30 iterations
-            # on average and 36 on the easy straight, 1e-4: 19 and 11 (150-step benchmark)
+            # on average and 36 on the easy straight, 1e-4: 19 and 11 (150-step benchmark, with
+            # the standard kappa_wmin)
             "mu_init": 1e-4,
             # after an inertia correction, retry the next iteration's Hessian with 1/100 of the
             # last regularisation (IPOPT's and fatrop's 1/3 left the first iteration's 1e4
@@ -265,7 +266,7 @@ class NlpSolver:
         res = self._run(ipopt, "ipopt", args, w_guess, lbg, ubg)
         res.iterations += iters
         res.status = status + res.status
-        if iters:
+        if self._fatrop is not None:
             res.solver = "fatrop+ipopt"
         return res
 
