@@ -278,6 +278,7 @@ class SolverParams(Section):
     nlp_solver: str = param(choices=("fatrop", "ipopt"))
     fatrop_objective_scale: float = positive()
     fatrop_ipopt_rescue: bool = param()
+    fatrop_min_speed_mps: float = param(0.0)
     nlp_max_iterations: int = param(1, 3000)
     nlp_tolerance: float = positive()
     max_consecutive_failures: int = param(1, 1000)

@@ -174,6 +174,7 @@ class NlpSolver:
             self._fatrop = BufferedFunction(ca.nlpsol("mpcc_fatrop", "fatrop", self._nlp, opts))
             self._scale = solver_params.fatrop_objective_scale
             self._weights = objective_weight_index(n)
+        self._fatrop_min_speed = solver_params.fatrop_min_speed_mps
         self._rescue = self.name == "ipopt" or solver_params.fatrop_ipopt_rescue
 
     @staticmethod
@@ -215,11 +216,10 @@ class NlpSolver:
             # on average and 36 on the easy straight, 1e-4: 19 and 11 (150-step benchmark, with
             # the standard kappa_wmin)
             "mu_init": 1e-4,
-            # after an inertia correction, retry the next iteration's Hessian with 1/100 of the
-            # last regularisation (IPOPT's and fatrop's 1/3 left the first iteration's 1e4
-            # damping the next 6 steps): 11 -> 7 iterations on the easy straight, 1 -> 0
-            # rescues and max 450 -> 215 ms in the 150-step benchmark
-            "kappa_wmin": 0.01,
+            # kappa_wmin stays fatrop's 1/3: 0.01 (retry the next Hessian with 1/100 of the last
+            # regularisation) saved 4 iterations on the easy straight, but in the MuJoCo closed
+            # loop near standstill one solve never returned (restoration phase; replayed in
+            # tests/test_nlp_solvers.py)
         }
         return {
             **cls._common_options(),
@@ -251,7 +251,10 @@ class NlpSolver:
         args["lam_x0"] = np.zeros(w_guess.size)
         args["lam_g0"] = np.zeros(lbg.size)
         iters, status = 0, ""
-        if self._fatrop is not None:
+        # below fatrop_min_speed_mps IPOPT solves: fatrop hung near standstill (params.toml);
+        # the measured speed is x_0's v_x (fixed by its bounds; state 3, unscaled)
+        slow = float(lbw[3]) < self._fatrop_min_speed
+        if self._fatrop is not None and not slow:
             scaled = np.array(p, dtype=float)
             scaled[self._weights] *= self._scale
             res = self._run(self._fatrop, "fatrop", {**args, "p": scaled}, w_guess, lbg, ubg)
@@ -266,7 +269,7 @@ class NlpSolver:
         res = self._run(ipopt, "ipopt", args, w_guess, lbg, ubg)
         res.iterations += iters
         res.status = status + res.status
-        if self._fatrop is not None:
+        if self._fatrop is not None and not slow:
             res.solver = "fatrop+ipopt"
         return res
 

@@ -5,6 +5,7 @@ fallback."""
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -168,3 +169,43 @@ def test_fatrop_and_ipopt_closed_loops_agree_through_an_obstacle_pass() -> None:
     fat, ipo = paths["fatrop"], paths["ipopt"]
     assert np.max(fat[:, 1]) > 1.0  # the car swerved around the first obstacle
     np.testing.assert_allclose(fat[:, :2], ipo[:, :2], atol=0.15, rtol=0)
+
+
+def _replay_standstill_problem(path: str, queue) -> None:  # runs in a spawned process
+    data = np.load(path)
+    ref = Reference.from_curvature([0.0, 50.0], [0.0, 0.0])
+    obstacles = [Obstacle(99.0, 0.0, 1.0), Obstacle(129.0, 2.0, 1.0)]
+    params = {"solver": {"nlp_solver": "fatrop"}}
+    ctrl = Controller("tv-ca", ref, obstacles, 8.0, 22.0, params=params, mode="converged")
+    args = [data[k] for k in ("w", "p", "lbw", "ubw", "lbg", "ubg")]
+    res = ctrl._solver.solve(*args)
+    queue.put((res.success, res.status, res.solver))
+
+
+@pytest.mark.parametrize("name", ["fatrop_standstill_hang.npz", "fatrop_standstill_hang_2.npz"])
+def test_a_solve_near_standstill_returns_instead_of_hanging(name: str) -> None:
+    """Problems captured from the MuJoCo closed loop in converged mode with fatrop (the car
+    braking to 1.1-1.3 m/s after safe stops): fatrop never returned from them (the first only
+    with kappa_wmin = 0.01, the second with fatrop's defaults too). Below
+    solver.fatrop_min_speed_mps IPOPT solves instead; whatever the outcome, the solve must
+    return. Run in a child process so a hang fails the test instead of stalling the suite. The
+    files hold problems of this OCP's layout: regenerate them when the layout changes."""
+    import multiprocessing as mp
+
+    path = Path(__file__).parent / "data" / name
+    data = np.load(path)
+    nz = ocp.NX + ocp.NU
+    assert data["w"].size == 30 * nz + ocp.NX, "OCP layout changed: regenerate the problem file"
+    assert data["lbw"][3] < load_params().solver.fatrop_min_speed_mps
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_replay_standstill_problem, args=(str(path), queue))
+    proc.start()
+    proc.join(timeout=120)
+    hung = proc.is_alive()
+    if hung:
+        proc.kill()
+    assert not hung, "the converged solve did not return within 120 s"
+    success, status, solver = queue.get(timeout=5)
+    assert isinstance(success, bool)
+    assert solver == "ipopt" and status
