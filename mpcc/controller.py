@@ -234,14 +234,14 @@ class Controller:
             raise ValueError(f"target_speed_mps = {target_speed_mps} must be >= 0")
         self.variant, self.mode, self.reference = variant, mode, reference
         self.obstacles = [o if isinstance(o, Obstacle) else Obstacle(*o) for o in obstacles]
-        self._obstacle_frenet = []  # (s, lateral offset) of each obstacle on the reference
-        self._obstacle_frames = []  # reference point (x, y) and left normal (nx, ny) there
+        # per obstacle, at its closest reference point: the obstacle's lateral offset from the
+        # reference (m, left > 0), the point (x, y) and the reference's left normal (nx, ny)
+        self._obstacle_frames = []
         for obs in self.obstacles:
             s_o = reference.project(obs.x_m, obs.y_m)
-            self._obstacle_frenet.append((s_o, reference.frenet(obs.x_m, obs.y_m, s_o)[1]))
-            psi = float(reference.heading(s_o))
-            px, py = reference.position(s_o)
-            self._obstacle_frames.append((float(px), float(py), -math.sin(psi), math.cos(psi)))
+            lateral = reference.frenet(obs.x_m, obs.y_m, s_o)[1]
+            px, py, psi, _ = reference.pose(s_o)
+            self._obstacle_frames.append((lateral, px, py, -math.sin(psi), math.cos(psi)))
         self.road_width_m = float(road_width_m)
         self.target_speed_mps = float(target_speed_mps)
         self.params = _resolve_params(params)
@@ -320,7 +320,7 @@ class Controller:
         return np.concatenate([body, zx[n]])
 
     def _unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """States (N+1, 12), inputs (N, 5) and slacks (N, 2), SI."""
+        """States (N+1, 12), inputs (N, 5) and slacks (N, 3), SI."""
         n, nz = self.horizon, ocp.NX + ocp.NU
         body = w[: n * nz].reshape(n, nz)
         states = np.vstack([body[:, : ocp.NX], w[n * nz :]]) * ocp.X_SCALE
@@ -356,11 +356,8 @@ class Controller:
         g = self.params.geometry
         moved = False
         for j, obs in enumerate(self.obstacles):
-            _, lat_o = self._obstacle_frenet[j]
-            side = self._sides.get(j)
-            if side is None:
-                side = -math.copysign(1.0, lat_o) if abs(lat_o) > g.symmetry_bias_m else 1.0
-            _, _, nx_, ny_ = self._obstacle_frames[j]
+            lat_o, _, _, nx_, ny_ = self._obstacle_frames[j]
+            side = self._sides.get(j, self._default_side(lat_o))
             tx, ty = ny_, -nx_
             dx, dy = states[1:, 0] - obs.x_m, states[1:, 1] - obs.y_m
             lon, lat = dx * tx + dy * ty, dx * nx_ + dy * ny_
@@ -379,19 +376,23 @@ class Controller:
         """+1 (left) or −1 (right): the side the last plan passes on, else away from the
         obstacle, else left. (A room check, never choosing a side without room between the
         obstacle and the edge, was tried twice and made the 60 km/h runs worse: see README.)"""
-        bias = self.params.geometry.symmetry_bias_m
         if self._last_plan is not None:
             st = self._last_plan.states
             d = np.hypot(st[:, 0] - obs.x_m, st[:, 1] - obs.y_m)
             i = int(np.argmin(d))
             # the car's lateral offset at its closest approach, on the obstacle's normal
-            px, py, nx_, ny_ = self._obstacle_frames[j]
+            _, px, py, nx_, ny_ = self._obstacle_frames[j]
             lat_car = (st[i, 0] - px) * nx_ + (st[i, 1] - py) * ny_
             if abs(lat_car - lateral) > 0.1 and d[i] < 3.0 * (obs.radius_m + 2.0):
                 self._sides[j] = 1.0 if lat_car > lateral else -1.0
         if j not in self._sides:
-            self._sides[j] = -math.copysign(1.0, lateral) if abs(lateral) > bias else 1.0
+            self._sides[j] = self._default_side(lateral)
         return self._sides[j]
+
+    def _default_side(self, lateral: float) -> float:
+        """Away from an obstacle off the reference by more than the symmetry bias, else left."""
+        bias = self.params.geometry.symmetry_bias_m
+        return -math.copysign(1.0, lateral) if abs(lateral) > bias else 1.0
 
     def _stage_parameters(self, w_guess: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, list]:
         n = self.horizon
@@ -412,9 +413,8 @@ class Controller:
         bias = self.params.geometry.symmetry_bias_m
         for slot, j in enumerate(order):
             obs = self.obstacles[j]
-            _, lateral = self._obstacle_frenet[j]
+            lateral, _, _, nx_, ny_ = self._obstacle_frames[j]  # nx, ny: the left normal
             side = self._passing_side(j, obs, lateral)
-            _, _, nx_, ny_ = self._obstacle_frames[j]  # left normal of the reference
             base = ocp.P_OBS0 + 4 * slot
             p[:, base] = obs.x_m - side * bias * nx_
             p[:, base + 1] = obs.y_m - side * bias * ny_
