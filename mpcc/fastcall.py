@@ -8,6 +8,10 @@ numpy arrays instead: no conversion, no allocation.
 
 Arguments and results are the *nonzeros* of each input/output in CasADi's column-major order;
 :meth:`BufferedFunction.dense` turns a result into a dense matrix.
+
+A buffered function holds its inputs and results: it is not safe to call from two threads at
+once (controllers sharing a compiled problem share its solvers' buffers; they are called one
+after the other, each call setting every input it uses).
 """
 
 from __future__ import annotations
