@@ -120,8 +120,11 @@ class RtiSolver:
         return SolveResult(w, None, True, f"rti_{used}", total_iter, used)
 
     def _fallback_step(self, h, g, a, gval, w, lbw, ubw, lbg, ubg):
-        def finite(v: np.ndarray) -> np.ndarray:  # piqp warns about infinite rows
-            return np.clip(v, -1e6, 1e6)
+        def finite(v: np.ndarray) -> np.ndarray:
+            # piqp warns about infinite bounds; ±1e4 (scaled: m, kN, far beyond any QP step or
+            # row value) instead. ±1e6 scaled its problem so badly that it stopped at its
+            # iteration limit on the cold start's QP (tests/test_controller.py)
+            return np.clip(v, -1e4, 1e4)
 
         sol = self.fallback(
             h=ca.DM(self._h_sp, h), g=g, a=ca.DM(self._a_sp, a),
@@ -131,7 +134,7 @@ class RtiSolver:
         stats = self.fallback.stats()
         dw = np.asarray(sol["x"]).ravel()
         ok = bool(stats.get("success", False)) and _finite(dw)
-        return dw, int(stats.get("iter_count", 0) or 0), ok
+        return dw, max(int(stats.get("iter_count", 0) or 0), 0), ok  # piqp may report -1
 
 
 class NlpSolver:

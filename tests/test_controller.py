@@ -358,3 +358,28 @@ def test_compiled_problem_is_cached_on_disk_under_its_hash() -> None:
     from mpcc.controller import _problem_hash
 
     assert _problem_hash(other) != ctrl.problem_hash
+
+
+@pytest.mark.parametrize("start", ["cold", "warm"])
+def test_the_fallback_qp_solver_takes_the_same_step_as_hpipm(start: str) -> None:
+    """piqp (the fallback, on the ordinary call path) and hpipm (buffered) solve the same
+    Gauss-Newton QP: two independent interior-point solvers, steps equal to 1e-6 (scaled
+    variables). Cold: the first QP from the zero-input rollout; warm: an RTI QP at the shifted
+    plan (a small step with many bounds active: piqp failed on it with ±1e6 for infinity)."""
+    ctrl = Controller("tv-ca", STRAIGHT, [Obstacle(40.0, 0.4, 1.0)], 8.0, 22.0)
+    solver = ctrl._solver
+    x0 = initial_state(22.0)
+    if start == "warm":
+        ctrl.step(as_vehicle_state(x0))
+        x0 = ctrl._unpack(ctrl._w)[0][1]  # the planned next state as the measurement
+    w = ctrl._initial_guess(x0)
+    p, _ = ctrl._stage_parameters(w, x0)
+    lbw, ubw = ctrl._lbw0.copy(), ctrl._ubw0.copy()
+    lbw[: ocp.NX] = ubw[: ocp.NX] = x0 / ocp.X_SCALE
+    h, g, a, gval = (r.copy() for r in solver._qp_data(w, p))
+    step_piqp, _, ok = solver._fallback_step(h, g, a, gval, w, lbw, ubw, ctrl._lbg, ctrl._ubg)
+    assert ok
+    res = solver.solve(w, p, lbw, ubw, ctrl._lbg, ctrl._ubg, 1)
+    assert res.success and res.solver == "hpipm"
+    np.testing.assert_allclose(res.w - w, step_piqp, atol=1e-6)
+    assert np.max(np.abs(step_piqp)) > 1e-3  # a real step, not a trivial zero
