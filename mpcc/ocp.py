@@ -71,7 +71,6 @@ RES_TERMS = {
     "edge": slice(12 + N_OBS_MAX * N_CIRCLES, 12 + N_OBS_MAX * N_CIRCLES + N_EDGES * N_CIRCLES),
 }
 N_RES = 12 + (N_OBS_MAX + N_EDGES) * N_CIRCLES
-RES_SLACK = slice(N_RES, N_RES + N_SLACK)  # the slacks' quadratic penalty follows
 
 NOTV_INACTIVE_KN = 10.0
 NOTV_TOLERANCE_KN = 1e-3  # |F_l − F_r| ≤ 1 N on each axle in the notv variant (an inequality
