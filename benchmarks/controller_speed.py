@@ -86,15 +86,22 @@ def build_times(mode: str, params: dict | None = None) -> dict[str, float]:
 def run_mode(mode: str, states: np.ndarray, params: dict | None = None) -> dict[str, object]:
     ref, obstacles = double_lane_change()
     ctrl = Controller("tv-ca", ref, obstacles, 8.0, SPEED_MPS, params, mode=mode)
-    times, iters, fallbacks, statuses = [], [], 0, {}
+    times, iters, fallbacks, statuses, parts = [], [], 0, {}, {}
     for x in states:
         t0 = time.perf_counter()
         plan = ctrl.step(to_state(x))
         times.append(time.perf_counter() - t0)
+        for key, value in plan.stats.timing_s.items():
+            parts.setdefault(key, []).append(value)
         iters.append(plan.stats.iterations)
         fallbacks += plan.stats.fallback is not None
         statuses[plan.stats.status] = statuses.get(plan.stats.status, 0) + 1
     t = np.array(times) * 1e3
+    # where the step's time went (median per part; "rest" = step minus the parts: projection,
+    # guess, bounds, the report's evaluation and the Python around them)
+    split = {key: float(np.median(v) * 1e3) for key, v in parts.items()}
+    if parts:
+        split["rest"] = float(np.median(t - 1e3 * np.sum(list(parts.values()), axis=0)))
     return {
         "steps": len(states),
         "median_ms": float(np.median(t)),
@@ -105,7 +112,23 @@ def run_mode(mode: str, states: np.ndarray, params: dict | None = None) -> dict[
         "iterations_max": int(np.max(iters)),
         "fallbacks": int(fallbacks),
         "statuses": statuses,
+        "median_split_ms": split,
     }
+
+
+def blasfeo_target() -> str:
+    """The BLASFEO build CasADi ships (hpipm and fatrop run on it): GENERIC is plain C."""
+    import casadi
+
+    header = Path(casadi.__file__).parent / "include" / "blasfeo_target.h"
+    try:
+        text = header.read_text(encoding="utf-8")
+    except OSError:
+        return "unknown"
+    for line in text.splitlines():
+        if line.startswith("#define TARGET_") and "NEED_FEATURE" not in line:
+            return line.split()[1].removeprefix("TARGET_")
+    return "unknown"
 
 
 def main() -> int:
@@ -120,8 +143,10 @@ def main() -> int:
         "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_version()}",
         "scenario": "double lane change, tv-ca, 22 m/s, obstacles (99, 0) and (129, 2), 8 m road",
         "state_sequence": "tv-ca RTI on its own prediction model (rk2_step), regenerated",
+        "blasfeo_target": blasfeo_target(),
         "modes": {},
     }
+    print(f"BLASFEO target (hpipm, fatrop): {result['blasfeo_target']}")
     print(f"{'mode':<17} {'median':>8} {'p95':>8} {'max':>8} {'iter':>6} {'fallb':>6} "
           f"{'build cold':>11} {'cached':>8}")  # fmt: skip
     runs = []
@@ -141,6 +166,8 @@ def main() -> int:
             f"{figures['max_ms']:7.2f}ms {figures['iterations_mean']:6.1f} "
             f"{figures['fallbacks']:6d} {build['cold_s']:10.1f}s {build['cached_s']:7.2f}s"
         )
+        split = ", ".join(f"{k} {v:.2f}" for k, v in figures["median_split_ms"].items())
+        print(f"{'':<17} median split [ms]: {split}")
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     print(f"written {args.out}")
     return 0

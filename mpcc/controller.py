@@ -118,6 +118,9 @@ class SolveStats:
     slack_max: dict[str, float]  # friction_N, tv_N, edge_m
     slack_used: bool
     param_hash: str
+    # where solve_time_s went, in s (mpcc.solvers.SolveResult.timing_s): RTI "qp_data" and "qp",
+    # converged "nlp"; the rest of solve_time_s is projection, guess, bounds and this report
+    timing_s: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -551,5 +554,6 @@ class Controller:
             slack_max=slack_max,
             slack_used=used,
             param_hash=self.param_hash,
+            timing_s=dict(res.timing_s),
         )
         return stats, slacks

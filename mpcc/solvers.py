@@ -15,7 +15,8 @@ is optional (``solver.wall_time_limit_s`` > 0).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -36,6 +37,10 @@ class SolveResult:
     status: str
     iterations: int
     solver: str
+    # wall time of the parts, in s: RTI "qp_data" (QP matrices from the compiled problem) and
+    # "qp" (the QP solver calls, fallback included); converged "nlp" (the NLP solver calls,
+    # which evaluate the compiled functions themselves)
+    timing_s: dict[str, float] = field(default_factory=dict)
 
 
 def _finite(v: np.ndarray) -> bool:
@@ -93,8 +98,12 @@ class RtiSolver:
         w = w_guess.copy()
         total_iter = 0
         used = "hpipm"
+        timing = {"qp_data": 0.0, "qp": 0.0}
         for _ in range(iterations):
+            t0 = time.perf_counter()
             h, g, a, gval = self._qp_data(w, p)
+            t1 = time.perf_counter()
+            timing["qp_data"] += t1 - t0
             qp = self._hpipm
             qp.set("h", h)
             qp.set("g", g)
@@ -112,12 +121,15 @@ class RtiSolver:
                 dw, it, ok = self._fallback_step(h, g, a, gval, w, lbw, ubw, lbg, ubg)
                 total_iter += it
                 used = "piqp"
+            timing["qp"] += time.perf_counter() - t1
             if not ok:
-                return SolveResult(w_guess, None, False, "qp_failed", total_iter, "hpipm+piqp")
+                return SolveResult(
+                    w_guess, None, False, "qp_failed", total_iter, "hpipm+piqp", timing
+                )
             w = w + dw
             if float(np.max(np.abs(dw))) < step_tolerance:
                 break
-        return SolveResult(w, None, True, f"rti_{used}", total_iter, used)
+        return SolveResult(w, None, True, f"rti_{used}", total_iter, used, timing)
 
     def _fallback_step(self, h, g, a, gval, w, lbw, ubw, lbg, ubg):
         def finite(v: np.ndarray) -> np.ndarray:
@@ -254,6 +266,7 @@ class NlpSolver:
         args["lam_x0"] = np.zeros(w_guess.size)
         args["lam_g0"] = np.zeros(lbg.size)
         iters, status = 0, ""
+        t0 = time.perf_counter()
         # below fatrop_min_speed_mps IPOPT solves: fatrop hung near standstill (params.toml);
         # the measured speed is x_0's v_x (fixed by its bounds; state 3, unscaled)
         slow = float(lbw[3]) < self._fatrop_min_speed
@@ -261,6 +274,7 @@ class NlpSolver:
             scaled = np.array(p, dtype=float)
             scaled[self._weights] *= self._scale
             res = self._run(self._fatrop, "fatrop", {**args, "p": scaled}, w_guess, lbg, ubg)
+            res.timing_s = {"nlp": time.perf_counter() - t0}
             if res.success or not self._rescue:
                 return res
             log.info("fatrop failed (%s): IPOPT rescue", res.status)
@@ -272,6 +286,7 @@ class NlpSolver:
         res = self._run(ipopt, "ipopt", args, w_guess, lbg, ubg)
         res.iterations += iters
         res.status = status + res.status
+        res.timing_s = {"nlp": time.perf_counter() - t0}
         if self._fatrop is not None and not slow:
             res.solver = "fatrop+ipopt"
         return res

@@ -136,6 +136,7 @@ def test_converged_plans_satisfy_the_friction_circle_everywhere() -> None:
     _, plans = closed_loop(ctrl, initial_state(22.0), 8)
     solved = [p for p in plans if p.stats.fallback is None]
     assert len(solved) == len(plans)  # every warm-started IPOPT solve succeeds here
+    assert all(0.0 < p.stats.timing_s["nlp"] < p.stats.solve_time_s for p in plans)
     # and is repeatable: a second controller fed the same states gives bit-identical plans (a
     # sparse objective gradient once left IPOPT reading uninitialised memory: it was not)
     again = Controller("tv-ca", STRAIGHT, [], 8.0, 5.0, mode="converged")
@@ -262,6 +263,16 @@ def test_variants_share_one_problem_and_report_the_parameter_hash() -> None:
     assert plan.stats.param_hash == PARAMS.hash() == ctrls[0].param_hash
     assert set(plan.stats.cost_terms) >= {"contouring", "lag", "velocity", "obstacle", "edge"}
     assert plan.stats.priority_weights.shape == (2, ctrls[0].horizon)
+
+
+def test_stats_split_the_step_time_into_its_parts() -> None:
+    ctrl = Controller("tv-ca", STRAIGHT, [], 8.0, 22.0, mode="rti")
+    state = as_vehicle_state(initial_state(22.0))
+    for _ in range(2):  # the cold start (several QPs) and a real-time step (one QP)
+        st = ctrl.step(state).stats
+        assert set(st.timing_s) == {"qp_data", "qp"}
+        assert all(v > 0.0 for v in st.timing_s.values())
+        assert sum(st.timing_s.values()) < st.solve_time_s
 
 
 # ----------------------------------------------------------------------------- the cost law
