@@ -28,6 +28,7 @@ import numpy as np
 import mpcc.controller as controller_module
 from mpcc import Controller, Obstacle, Reference, VehicleState
 from mpcc import model as vehicle_model
+from mpcc.ocp import prediction_params
 from mpcc.params import load_params
 
 SPEED_MPS = 22.0  # ~80 km/h
@@ -44,7 +45,9 @@ def record_states(steps: int) -> np.ndarray:
     params = load_params()
     ref, obstacles = double_lane_change()
     ctrl = Controller("tv-ca", ref, obstacles, 8.0, SPEED_MPS, mode="rti")
-    step = vehicle_model.rk2_step(params, params.solver.sampling_time_s)
+    sp = params.solver
+    # the plant here is the controller's own prediction (as the benchmark has always been)
+    step = vehicle_model.rk2_step(prediction_params(params), sp.sampling_time_s, sp.rk2_substeps)
     x = np.zeros(vehicle_model.NX)
     x[3] = SPEED_MPS
     xs = []

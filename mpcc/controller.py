@@ -160,6 +160,8 @@ def _problem_hash(params: Params) -> str:
     data = {k: v for k, v in params.to_dict().items() if k in compiled}
     data["N"] = params.solver.horizon_steps
     data["ts"] = params.solver.sampling_time_s
+    data["rk2_substeps"] = params.solver.rk2_substeps
+    data["prediction_floor"] = params.solver.prediction_min_wheel_speed_mps
     blob = json.dumps(
         {"p": data, "code": _SOURCE_DIGEST, "v": _CODE_VERSION,
          "casadi": ca.__version__},
@@ -177,7 +179,10 @@ class _Problem:
         graph = ocp.ProblemGraph(stage, n)
         self.n, self.nw, self.ng = n, graph.nw, graph.ng
         self.fns, self.compiled, self.note = codegen.load_or_build(graph.functions(), problem_hash)
-        self.step_fn = vehicle_model.rk2_step(params, params.solver.sampling_time_s)
+        sp = params.solver
+        self.step_fn = vehicle_model.rk2_step(
+            ocp.prediction_params(params), sp.sampling_time_s, sp.rk2_substeps
+        )
         # the whole-horizon rollout in one call (30 Python calls of step_fn took 3 ms)
         self.rollout_fn = self.step_fn.mapaccum("rollout", n)
         self._solvers: dict[str, object] = {}

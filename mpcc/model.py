@@ -12,9 +12,12 @@ Pieces and the equations they implement:
   wheel-centre velocity in the body frame, ``v_x,ij = v_x - r y_ij``, ``v_y,ij = v_y + r x_ij``,
   and ``delta = 0`` at the rear. It is evaluated as the same angle in the wheel frame,
   ``atan(v_lat / v_long)`` with the velocity rotated by ``-delta``, and ``v_long`` floored
-  smoothly at ``model.min_wheel_speed_mps``: identical while the wheel rolls forwards, and it
-  stays inside (-pi/2, pi/2) (where the tyre's sign convention holds) at standstill, in
-  reverse and when sliding sideways, where ``atan(.) - delta`` could leave that range.
+  smoothly at ``model.min_wheel_speed_mps``: identical while the wheel rolls forwards faster
+  than the floor, and it stays inside (-pi/2, pi/2) (where the tyre's sign convention holds)
+  at standstill, in reverse and when sliding sideways, where ``atan(.) - delta`` could leave
+  that range. A higher floor also bounds the stiff lateral tyre modes (~ -340/v 1/s): the
+  MPCC predicts with 9 m/s so one RK2 step of 50 ms is stable at every speed
+  (:func:`rk2_step`, ``mpcc.ocp.prediction_params``).
 - :func:`vertical_loads`: quasi-static longitudinal and lateral load transfer (the paper ignores
   roll and pitch dynamics). Longitudinal: ``m a_x h / L`` from rear to front under braking.
   Lateral: ``m a_y h`` split between the axles by the roll-stiffness front share ``chi``, each
@@ -249,22 +252,34 @@ def dynamics(x: Any, u: Any, params: Params | None = None) -> Any:
 _RK2_CACHE: dict[tuple[str, float], ca.Function] = {}
 
 
-def rk2_step(params: Params | None = None, ts_s: float = 0.05) -> ca.Function:
+def rk2_step(params: Params | None = None, ts_s: float = 0.05, substeps: int = 1) -> ca.Function:
     """CasADi Function ``rk2_step(x[12], u[5]) -> x_next[12]``: explicit midpoint rule.
 
-    ``x_next = x + ts f(x + ts/2 f(x, u), u)`` with u held over the step (second order).
+    ``z ← z + h f(z + h/2 f(z, u), u)``, ``substeps`` times with h = ts_s / substeps, u held
+    over the step (second order). The lateral modes of the tyre model have eigenvalues
+    ≈ −340/v 1/s (v the wheel's longitudinal speed, floored at ``model.min_wheel_speed_mps``),
+    and the explicit midpoint rule needs |λ h| ≤ 2: v ≥ 8.5 m/s with h = 50 ms. The MPCC's
+    prediction raises the floor to 9 m/s (``mpcc.ocp.prediction_params``), so one step is
+    stable at every speed (``tests/test_model.py``); more substeps would allow a lower floor
+    at the cost of larger derivatives (``solver.rk2_substeps``).
     Built from SX (callable from SX and MX graphs, code-generatable) once per
-    (parameter hash, ``ts_s``) and cached.
+    (parameter hash, ``ts_s``, ``substeps``) and cached.
     """
     p = _params(params)
     ts = float(ts_s)
     if not np.isfinite(ts) or ts <= 0.0:
         raise ValueError(f"ts_s = {ts_s!r} must be a finite sampling time > 0 s")
-    key = (p.hash(), ts)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise ValueError(f"substeps = {substeps!r} must be an integer >= 1")
+    key = (p.hash(), ts, substeps)
     if key not in _RK2_CACHE:
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
-        k1 = dynamics(x, u, p)
-        k2 = dynamics(x + 0.5 * ts * k1, u, p)
-        _RK2_CACHE[key] = ca.Function("rk2_step", [x, u], [x + ts * k2], ["x", "u"], ["x_next"])
+        h = ts / substeps
+        z = x
+        for _ in range(substeps):
+            k1 = dynamics(z, u, p)
+            k2 = dynamics(z + 0.5 * h * k1, u, p)
+            z = z + h * k2
+        _RK2_CACHE[key] = ca.Function("rk2_step", [x, u], [z], ["x", "u"], ["x_next"])
     return _RK2_CACHE[key]

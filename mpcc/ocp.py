@@ -127,6 +127,15 @@ def cost_config(params: object) -> CostConfig:
     )
 
 
+def prediction_params(params: object) -> object:
+    """The parameters the MPCC predicts with: the model's, with the slip angles' wheel-speed
+    floor raised to ``solver.prediction_min_wheel_speed_mps``, so one RK2 step of T_s is stable
+    at every speed (the lateral tyre modes, ~ −340/v 1/s, need v ≥ 8.5 m/s at 50 ms; see
+    :func:`mpcc.model.rk2_step` and params.toml)."""
+    floor = max(params.model.min_wheel_speed_mps, params.solver.prediction_min_wheel_speed_mps)
+    return params.with_overrides({"model": {"min_wheel_speed_mps": floor}})
+
+
 def priority_root(distance_m, safety_distance_m: float, cutoff_start: float):
     """√(q/P_k) of the priority law, with a smooth cut-off (works on floats, numpy and casadi).
 
@@ -173,7 +182,7 @@ class StageFunctions:
         x = zx * X_SCALE
         u = zu[:NU_CTRL] * U_SCALE[:NU_CTRL]
         s_fric, s_tv, s_edge = zu[NU_CTRL], zu[NU_CTRL + 1], zu[NU_CTRL + 2]
-        step = vehicle_model.rk2_step(params, ts_s)
+        step = vehicle_model.rk2_step(prediction_params(params), ts_s, params.solver.rk2_substeps)
         x_next = step(x, u)
         self.dynamics = ca.Function(
             "stage_dyn", [zx, zu], [x_next / X_SCALE], ["zx", "zu"], ["zx_next"]

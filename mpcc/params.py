@@ -270,6 +270,8 @@ class SolverParams(Section):
 
     horizon_steps: int = param(2, 200)
     sampling_time_s: float = positive()
+    rk2_substeps: int = param(1, 16)
+    prediction_min_wheel_speed_mps: float = positive()
     rti_first_step_iterations: int = param(1, 50)
     rti_first_step_tolerance: float = param(0.0)
     rti_iterations: int = param(1, 50)

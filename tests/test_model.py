@@ -22,6 +22,7 @@ from mpcc.model import (
     vertical_loads,
     wheel_positions,
 )
+from mpcc.ocp import prediction_params
 from mpcc.params import load_params
 from mpcc.tyre import combined_cornering_stiffness
 
@@ -144,7 +145,7 @@ def test_resistance_opposes_motion_and_vanishes_at_standstill() -> None:
 
 
 def test_slip_angles_follow_the_wheel_centre_velocity() -> None:
-    x = random_states(200, seed=5)
+    x = random_states(300, seed=5)
     alpha = slip_angles(x)
     m = P.model
     for i, (xw, yw) in enumerate(wheel_positions(P)):
@@ -154,9 +155,10 @@ def test_slip_angles_follow_the_wheel_centre_velocity() -> None:
         v_long = vx_w * np.cos(steer) + vy_w * np.sin(steer)
         # the low-speed floor's stated cost: relative error w^2 / (4 v (v - v_min)) on the
         # ratio v_lat / v_long, i.e. at most half of that in the angle
-        fast = v_long >= 2.0
+        v_fast = m.min_wheel_speed_mps + 1.5
+        fast = v_long >= v_fast
         assert fast.sum() > 150
-        rel = m.wheel_speed_smoothing_mps**2 / (4 * 2.0 * (2.0 - m.min_wheel_speed_mps))
+        rel = m.wheel_speed_smoothing_mps**2 / (4 * v_fast * (v_fast - m.min_wheel_speed_mps))
         np.testing.assert_allclose(
             alpha[i][fast], (np.arctan(vy_w / vx_w) - steer)[fast], rtol=0, atol=rel / 2
         )
@@ -178,7 +180,9 @@ def test_slip_angle_stays_where_the_tyre_sign_holds() -> None:
 def test_slip_angle_signs_iso() -> None:
     # steering left with no motion of the wheel sideways: the front wheels see alpha = -delta
     a = slip_angles(state(vx=20.0, delta=0.05))
-    np.testing.assert_allclose(a, [-0.05, -0.05, 0.0, 0.0], rtol=3e-5, atol=1e-12)
+    m = P.model  # the low-speed floor's stated relative error at the wheel's 19.97 m/s
+    rtol = m.wheel_speed_smoothing_mps**2 / (4 * 19.9 * (19.9 - m.min_wheel_speed_mps))
+    np.testing.assert_allclose(a, [-0.05, -0.05, 0.0, 0.0], rtol=rtol, atol=1e-12)
     # yawing left: the front moves left (alpha > 0), the rear right (alpha < 0)
     a = slip_angles(state(vx=20.0, r=0.2))
     assert np.all(a[:2] > 0) and np.all(a[2:] < 0)
@@ -310,6 +314,52 @@ def test_rk2_step_is_cached_and_symbolic() -> None:
         rk2_step(P, 0.0)
     with pytest.raises(ValueError, match="ts_s"):
         rk2_step(P, float("nan"))
+    # substeps: the same midpoint rule twice with half the step
+    two = rk2_step(P, 0.05, 2)
+    assert two is rk2_step(P, 0.05, 2) and two is not f
+    half = rk2_step(P, 0.025)
+    np.testing.assert_allclose(
+        np.asarray(two(x0, u0)).ravel(), np.asarray(half(half(x0, u0), u0)).ravel(), rtol=1e-12
+    )
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="substeps"):
+            rk2_step(P, 0.05, bad)
+
+
+def _spurious_amplification(params, substeps: int) -> tuple[float, float]:
+    """Largest ratio, over speeds 0-30 m/s (the envelope's 100 km/h and all below), of the RK2
+    step's spectral radius to the exact flow's exp(max Re λ T_s) (at least 1): what the
+    discretisation adds to the physics. (At 40 m/s and a spinning state RK2's truncation adds
+    ~7 % to a physically unstable mode with one or two substeps alike: not the stiffness.)"""
+    ts = params.solver.sampling_time_s
+    xs, us = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+    step = rk2_step(params, ts, substeps)
+    jac_step = ca.Function("js", [xs, us], [ca.jacobian(step(xs, us), xs)])
+    jac_flow = ca.Function("jf", [xs, us], [ca.jacobian(dynamics(xs, us, params), xs)])
+    worst, at = 0.0, 0.0
+    for vx in np.linspace(0.0, 30.0, 61):
+        for vy, r in ((0.0, 0.0), (0.3, 0.2), (-0.5, 0.4)):
+            x = np.zeros(NX)
+            x[I["vx"]], x[I["vy"]], x[I["r"]] = vx, vy, r
+            rho = np.max(np.abs(np.linalg.eigvals(np.array(jac_step(x, np.zeros(NU))))))
+            growth = math.exp(
+                ts * np.max(np.linalg.eigvals(np.array(jac_flow(x, np.zeros(NU)))).real)
+            )
+            if rho / max(growth, 1.0) > worst:
+                worst, at = rho / max(growth, 1.0), vx
+    return worst, at
+
+
+def test_prediction_step_is_stable_at_every_speed() -> None:
+    """The lateral tyre modes scale as −340/v_x 1/s: one explicit midpoint step of 50 ms blows
+    up below ~8.5 m/s (it made the 60 km/h notv-ca plans explode at 4 m/s). The controller's
+    prediction (solver.rk2_substeps, the raised wheel-speed floor) adds < 3.5 % per T_s."""
+    worst, at = _spurious_amplification(prediction_params(P), P.solver.rk2_substeps)
+    assert worst < 1.035, f"spurious amplification {worst:.3f} per step at v_x = {at} m/s"
+    # the model's own 0.5 m/s floor (physics, for finer steps) in one 50 ms step: it explodes
+    assert P.model.min_wheel_speed_mps == 0.5
+    worst_one, at_one = _spurious_amplification(P, 1)
+    assert worst_one > 100.0 and at_one < 1.0
 
 
 def test_numpy_sx_mx_agree() -> None:
