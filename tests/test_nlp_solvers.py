@@ -171,41 +171,50 @@ def test_fatrop_and_ipopt_closed_loops_agree_through_an_obstacle_pass() -> None:
     np.testing.assert_allclose(fat[:, :2], ipo[:, :2], atol=0.15, rtol=0)
 
 
-def _replay_standstill_problem(path: str, queue) -> None:  # runs in a spawned process
+def _replay_standstill_problem(path: str, guard_mps: float, queue) -> None:  # spawned process
     data = np.load(path)
     ref = Reference.from_curvature([0.0, 50.0], [0.0, 0.0])
     obstacles = [Obstacle(99.0, 0.0, 1.0), Obstacle(129.0, 2.0, 1.0)]
-    params = {"solver": {"nlp_solver": "fatrop"}}
-    ctrl = Controller("tv-ca", ref, obstacles, 8.0, 22.0, params=params, mode="converged")
+    solver = {"nlp_solver": "fatrop", "fatrop_min_speed_mps": guard_mps}
+    solver["fatrop_ipopt_rescue"] = False
+    ctrl = Controller("tv-ca", ref, obstacles, 8.0, 22.0, {"solver": solver}, mode="converged")
     args = [data[k] for k in ("w", "p", "lbw", "ubw", "lbg", "ubg")]
     res = ctrl._solver.solve(*args)
     queue.put((res.success, res.status, res.solver))
 
 
-@pytest.mark.parametrize("name", ["fatrop_standstill_hang.npz", "fatrop_standstill_hang_2.npz"])
-def test_a_solve_near_standstill_returns_instead_of_hanging(name: str) -> None:
-    """Problems captured from the MuJoCo closed loop in converged mode with fatrop (the car
-    braking to 1.1-1.3 m/s after safe stops): fatrop never returned from them (the first only
-    with kappa_wmin = 0.01, the second with fatrop's defaults too). Below
-    solver.fatrop_min_speed_mps IPOPT solves instead; whatever the outcome, the solve must
-    return. Run in a child process so a hang fails the test instead of stalling the suite. The
-    files hold problems of this OCP's layout: regenerate them when the layout changes."""
+def _replay_in_child(path: Path, guard_mps: float) -> tuple[bool, str, str]:
     import multiprocessing as mp
 
-    path = Path(__file__).parent / "data" / name
-    data = np.load(path)
-    nz = ocp.NX + ocp.NU
-    assert data["w"].size == 30 * nz + ocp.NX, "OCP layout changed: regenerate the problem file"
-    assert data["lbw"][3] < load_params().solver.fatrop_min_speed_mps
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_replay_standstill_problem, args=(str(path), queue))
+    proc = ctx.Process(target=_replay_standstill_problem, args=(str(path), guard_mps, queue))
     proc.start()
     proc.join(timeout=120)
     hung = proc.is_alive()
     if hung:
         proc.kill()
     assert not hung, "the converged solve did not return within 120 s"
-    success, status, solver = queue.get(timeout=5)
-    assert isinstance(success, bool)
+    return queue.get(timeout=5)
+
+
+@pytest.mark.parametrize("name", ["fatrop_standstill_hang.npz", "fatrop_standstill_hang_2.npz"])
+def test_fatrop_solves_the_problems_it_once_hung_on(name: str) -> None:
+    """Problems captured from the MuJoCo closed loop in converged mode with fatrop (the car
+    braking to 1.1-1.3 m/s after safe stops): fatrop never returned from them while the
+    prediction had the model's 0.5 m/s wheel-speed floor, under which one 50 ms RK2 step
+    amplifies the lateral modes ~500x per step near standstill (it still hangs with
+    solver.prediction_min_wheel_speed_mps = 0.5). With the raised floor fatrop solves both
+    (~50 iterations, 0.1 s). The optional speed guard (solver.fatrop_min_speed_mps) still hands
+    slow solves to IPOPT. Each solve runs in a child process, so a hang fails the test instead
+    of stalling the suite. The files hold problems of this OCP's layout: regenerate them when
+    the layout changes."""
+    path = Path(__file__).parent / "data" / name
+    data = np.load(path)
+    nz = ocp.NX + ocp.NU
+    assert data["w"].size == 30 * nz + ocp.NX, "OCP layout changed: regenerate the problem file"
+    assert data["lbw"][3] < 1.5  # measured v_x (m/s): near standstill
+    success, status, solver = _replay_in_child(path, 0.0)
+    assert solver == "fatrop" and success, status
+    _, status, solver = _replay_in_child(path, 5.0)
     assert solver == "ipopt" and status
