@@ -392,5 +392,7 @@ def test_the_fallback_qp_solver_takes_the_same_step_as_hpipm(start: str) -> None
     assert ok
     res = solver.solve(w, p, lbw, ubw, ctrl._lbg, ctrl._ubg, 1)
     assert res.success and res.solver == "hpipm"
-    np.testing.assert_allclose(res.w - w, step_piqp, atol=1e-6)
+    # hpipm stops at absolute residuals of solver.qp_tolerance = 1e-6: steps agree to ~1e-6
+    # (1.2e-6 at most on the cold start with velocity_weight = 1.0)
+    np.testing.assert_allclose(res.w - w, step_piqp, atol=2e-6)
     assert np.max(np.abs(step_piqp)) > 1e-3  # a real step, not a trivial zero

@@ -139,10 +139,13 @@ def test_without_a_compiler_fatrop_gives_way_to_ipopt(monkeypatch, caplog) -> No
 def test_fatrop_and_ipopt_closed_loops_agree_through_an_obstacle_pass() -> None:
     """Model in the loop (the prediction model as the plant), the benchmark's double lane
     change, each solver warm-started from its own plans for 100 steps (5 s: the first obstacle
-    at x = 99 m is passed at ~4.5 s). Measured 1.2 cm lateral and 5.5 cm longitudinal apart
-    after 150 steps: both reach the same local optimum every step and differ by their
-    tolerances only. 0.15 m is a tenth of the scale on which the decisions differ (passing on
-    the other side or braking instead moves the path by metres)."""
+    at x = 99 m is passed at ~4.5 s): both reach the same local optimum every step and differ
+    by their tolerances only. Lateral: 0.15 m is a tenth of the scale on which the decisions
+    differ (passing on the other side or braking instead moves the path by metres); measured
+    1.2 cm with velocity_weight 0.1, 3.0 cm with 1.0. Along the road the paths drift apart by
+    what the speeds differ (IPOPT and fatrop settle on slightly different braking in the pass):
+    5.5 cm with 0.1, 0.36 m with 1.0; 1 m bounds it, braking instead of swerving would be tens
+    of metres."""
     from mpcc import model as vehicle_model
 
     if not converged("ipopt").compiled:
@@ -168,7 +171,8 @@ def test_fatrop_and_ipopt_closed_loops_agree_through_an_obstacle_pass() -> None:
         paths[solver] = np.array(xs)
     fat, ipo = paths["fatrop"], paths["ipopt"]
     assert np.max(fat[:, 1]) > 1.0  # the car swerved around the first obstacle
-    np.testing.assert_allclose(fat[:, :2], ipo[:, :2], atol=0.15, rtol=0)
+    np.testing.assert_allclose(fat[:, 1], ipo[:, 1], atol=0.15, rtol=0)
+    np.testing.assert_allclose(fat[:, 0], ipo[:, 0], atol=1.0, rtol=0)
 
 
 def _replay_standstill_problem(path: str, guard_mps: float, queue) -> None:  # spawned process
