@@ -52,22 +52,6 @@ def record_rti(overrides: dict) -> tuple[list, list]:
     return states, plans
 
 
-def problem_data(ctrl, state):
-    """The step's NLP data exactly as ``Controller.step`` builds it."""
-    if ctrl._theta is None:
-        theta = ctrl.reference.project(state.x_m, state.y_m)
-    else:
-        theta = ctrl.reference.project(state.x_m, state.y_m, s_guess=ctrl._theta, window_m=10.0)
-    x0 = state.as_array(0.0)
-    x0[6] = theta
-    w_guess = ctrl._initial_guess(x0)
-    p, _ = ctrl._stage_parameters(w_guess, x0)
-    lbw, ubw = ctrl._lbw0.copy(), ctrl._ubw0.copy()
-    lbw[: ocp.NX] = ubw[: ocp.NX] = x0 / ocp.X_SCALE
-    lbg, ubg = ctrl._reachable_bounds(x0)
-    return p, lbw, ubw, lbg, ubg
-
-
 def describe(ctrl, w, p) -> str:
     res, _, f = ctrl._problem.fns["evaluate"](w, p)
     sq = np.asarray(res) ** 2
@@ -91,8 +75,9 @@ def main() -> int:
     for k in range(max(args.steps) + 1):
         state = states[k]
         if k in args.steps:
-            p, lbw, ubw, lbg, ubg = problem_data(ctrl, state)
-            from_rti = ctrl._solver.solve(rti_plans[k], p, lbw, ubw, lbg, ubg)
+            prob = ctrl.problem_data(state)
+            p = prob.p
+            from_rti = ctrl._solver.solve(rti_plans[k], p, prob.lbw, prob.ubw, prob.lbg, prob.ubg)
         plan = ctrl.step(state)
         if k in args.steps:
             print(f"k = {k}, x = {state.x_m:.1f} m, v = {state.vx_mps:.2f} m/s")

@@ -124,6 +124,21 @@ class SolveStats:
 
 
 @dataclass
+class StepProblem:
+    """One step's problem (scaled decision variables, mpcc.ocp layout): what the solver mode is
+    handed (:meth:`Controller.problem_data`)."""
+
+    x0: np.ndarray  # (12,) the measured state with θ re-projected, SI
+    w_guess: np.ndarray  # the initial guess: the shifted previous plan, moved off obstacles
+    p: np.ndarray  # stage parameters, (N+1) * NP_STAGE
+    order: list  # obstacle index of each obstacle slot
+    lbw: np.ndarray
+    ubw: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+
+
+@dataclass
 class Plan:
     """The command for the next interval, the predicted trajectory and the stats."""
 
@@ -431,23 +446,31 @@ class Controller:
         return p.ravel(), order
 
     # ------------------------------------------------------------------ step
-    def step(self, state: VehicleState) -> Plan:
-        """Solve the MPCC from ``state`` and return the plan (never raises on solver failure)."""
-        t0 = time.perf_counter()
-        x_meas = state.as_array(0.0)  # validates
+    def problem_data(self, state: VehicleState) -> StepProblem:
+        """The problem ``step(state)`` solves next: θ re-projected, the shifted and swerved
+        guess, the stage parameters and the bounds (x_0 fixed to the measurement). It changes
+        no state but the remembered passing sides, which the same last plan sets alike."""
+        x0 = state.as_array(0.0)  # validates
         if self._theta is None:
-            theta = self.reference.project(state.x_m, state.y_m)
+            x0[6] = self.reference.project(state.x_m, state.y_m)
         else:
-            theta = self.reference.project(state.x_m, state.y_m, s_guess=self._theta, window_m=10.0)
-        x0 = x_meas.copy()
-        x0[6] = theta
+            x0[6] = self.reference.project(state.x_m, state.y_m, s_guess=self._theta, window_m=10.0)
         w_guess = self._initial_guess(x0)
         p, order = self._stage_parameters(w_guess, x0)
         w_guess = self._swerve_guess(w_guess)
         lbw, ubw = self._lbw0.copy(), self._ubw0.copy()
         lbw[: ocp.NX] = ubw[: ocp.NX] = x0 / ocp.X_SCALE
-        first = self._w is None
         lbg, ubg = self._reachable_bounds(x0)
+        return StepProblem(x0, w_guess, p, order, lbw, ubw, lbg, ubg)
+
+    def step(self, state: VehicleState) -> Plan:
+        """Solve the MPCC from ``state`` and return the plan (never raises on solver failure)."""
+        t0 = time.perf_counter()
+        prob = self.problem_data(state)
+        x0, w_guess, p, order = prob.x0, prob.w_guess, prob.p, prob.order
+        lbw, ubw, lbg, ubg = prob.lbw, prob.ubw, prob.lbg, prob.ubg
+        theta = float(x0[6])
+        first = self._w is None
         try:
             if self.mode == "rti":
                 sp = self.params.solver
