@@ -249,7 +249,7 @@ def dynamics(x: Any, u: Any, params: Params | None = None) -> Any:
     return ops.stack(out)
 
 
-_RK2_CACHE: dict[tuple[str, float], ca.Function] = {}
+_RK2_CACHE: dict[tuple[str, float, int], ca.Function] = {}
 
 
 def rk2_step(params: Params | None = None, ts_s: float = 0.05, substeps: int = 1) -> ca.Function:

@@ -267,8 +267,8 @@ class NlpSolver:
         args["lam_g0"] = np.zeros(lbg.size)
         iters, status = 0, ""
         t0 = time.perf_counter()
-        # below fatrop_min_speed_mps IPOPT solves: fatrop hung near standstill (params.toml);
-        # the measured speed is x_0's v_x (fixed by its bounds; state 3, unscaled)
+        # below fatrop_min_speed_mps (optional, 0 = off) IPOPT solves (params.toml); the measured
+        # speed is x_0's v_x (fixed by its bounds; state 3, unscaled)
         slow = float(lbw[3]) < self._fatrop_min_speed
         if self._fatrop is not None and not slow:
             scaled = np.array(p, dtype=float)
