@@ -1,14 +1,15 @@
 """The closed loop with and without the identified suspension steer in the controller's model.
 
-For each controller belief (mpcc/params.toml as shipped; ``--params`` overlays such as
-fit-understeer's understeer.toml, or one zeroing the suspension steer: the paper's model) and
+For each controller belief (mpcc/params.toml as shipped, with the suspension steer identified
+by fit-understeer; ``--params`` overlays such as scenarios/mismatch/paper_model.toml, the
+paper's model without it, or a new fit's understeer.toml) and
 each plant (as built; rigid toe), runs the paper's double lane change on
 roads 9/10/12 m wide (7 s, until obstacle 1 is passed, as tests/test_gaps_closed_loop.py) and
 the slalom, with tv-ca and notv-ca, and prints one row per run: outcome, clearances, edge
 margin and the one-step yaw-rate prediction error. Outcomes, not speed: deterministic.
 
     PYTHONPATH=$PWD python benchmarks/understeer_belief.py \
-        --params out/understeer_fit/understeer.toml
+        --params scenarios/mismatch/paper_model.toml
 """
 
 from __future__ import annotations

@@ -84,12 +84,9 @@ def test_same_scenario_twice_gives_the_same_summary_and_logged_data(tmp_path) ->
 
 @pytest.fixture(scope="module")
 def double_lane_change(tmp_path_factory):
-    # rigid toe: the acceptance judges the controller on the car its model describes; the car
-    # as built understeers (roll and compliance steer, models/README.md), a mismatch the
-    # paper's model has not, and what it does to this manoeuvre is a result (docs/results.md)
-    scenario = load_scenario(SCENARIOS / "double_lane_change.toml").with_changes(
-        {"plant.suspension_steer": False}
-    )
+    # the car as built (roll and compliance steer, models/README.md): the controller's model
+    # carries the suspension steer identified from it (mpcc/params.toml, fit-understeer)
+    scenario = load_scenario(SCENARIOS / "double_lane_change.toml")
     log = run_closed_loop(scenario)
     return scenario, log, write_run_outputs(log, tmp_path_factory.mktemp("dlc"), figure=False)
 

@@ -29,19 +29,19 @@ import pytest
 
 from mpcc.params import default_params
 from scenarios.mismatch import manoeuvres, metrics, validation, vehicles
-from scenarios.mismatch.understeer_fit import with_axle_steer
 from scenarios.studies.params_overlay import load_overlay
 
 # The *matched* pair is the plant with rigid toe (``suspension_steer=False``) and the paper's
 # model (PAPER: no suspension steer). The plant as built adds roll steer and lateral-force
 # compliance steer (models/README.md, "Handling balance"), which the paper's model has not
 # (test_as_built_plant_understeers_beyond_the_model); with the axle steer fit-understeer
-# identified (scenarios/mismatch/fitted_understeer.toml) the model meets the tolerances on the
-# car as built (test_the_fitted_model_matches_the_plant_as_built).
-PAPER = with_axle_steer(default_params(), 0.0, 0.0)
-FITTED = default_params().with_overrides(
-    load_overlay(Path(validation.__file__).with_name("fitted_understeer.toml"))
+# identified (mpcc/params.toml since 2026-12-17; scenarios/mismatch/paper_model.toml removes it)
+# the model meets the tolerances on the car as built
+# (test_the_fitted_model_matches_the_plant_as_built).
+PAPER = default_params().with_overrides(
+    load_overlay(Path(validation.__file__).with_name("paper_model.toml"))
 )
+FITTED = default_params()
 
 HEAVY_PAYLOAD_KG = 0.2 * 1997.0  # 20 % of the plant's mass (plant.geometry.mass_kg = 1997 kg)
 REPLAY_SPEC = manoeuvres.SkidpadSpec(start_speed_mps=5.0, ramp_mps2=0.5)

@@ -58,12 +58,15 @@ def test_suspension_steer_adds_its_closed_form_understeer_gradient() -> None:
 
 
 def test_neutral_suspension_steer_is_the_papers_model() -> None:
-    """Both 0: the slip angles are the paper's (ERRATA 8), atan(v_y,ij / v_x,ij) - delta at the
-    front and atan(v_y,ij / v_x,ij) at the rear (the shipped default); else the angles are
-    delta + e_f v_x r and e_r v_x r."""
+    """Both 0 (scenarios/mismatch/paper_model.toml): the slip angles are the paper's (ERRATA 8),
+    atan(v_y,ij / v_x,ij) - delta at the front and atan(v_y,ij / v_x,ij) at the rear; else the
+    angles are delta + e_f v_x r and e_r v_x r."""
     p = default_params()
-    assert p.vehicle.lateral_accel_steer_front_rad_per_mps2 == 0.0
-    assert p.vehicle.lateral_accel_steer_rear_rad_per_mps2 == 0.0
+    paper = p.with_overrides(
+        load_overlay(Path(understeer_fit.__file__).with_name("paper_model.toml"))
+    )
+    assert paper.vehicle.lateral_accel_steer_front_rad_per_mps2 == 0.0
+    assert paper.vehicle.lateral_accel_steer_rear_rad_per_mps2 == 0.0
     x = np.array([0, 0, 0.1, 20.0, 0.2, 0.3, 0, 0.05, 300, 300, 400, 400])
     zero = with_axle_steer(p, 0.0, 0.0)
     v = p.vehicle
@@ -107,17 +110,15 @@ def test_the_fit_recovers_a_known_suspension_steer_from_a_model_as_plant() -> No
 
 
 def test_the_fitted_suspension_steer_needs_the_higher_prediction_floor() -> None:
-    """The fitted overlay (front steers out, rear in) and why it raises the prediction floor:
-    e v_x r in the slip angles stiffens the yaw mode, and one 50 ms RK2 step with the 9 m/s
-    floor grows 7 % per step at 9 m/s (measured 1.071); with its 10 m/s, 1 % (1.009), the
-    < 3.5 % tests/test_model.py holds the shipped prediction to."""
+    """The shipped suspension steer (front steers out, rear in) and why it raises the
+    prediction floor: e v_x r in the slip angles stiffens the yaw mode, and one 50 ms RK2
+    step with the 9 m/s floor grows 7 % per step at 9 m/s (measured 1.071); with its 10 m/s,
+    1 % (1.009), the < 3.5 % tests/test_model.py holds the shipped prediction to."""
     from test_model import _spurious_amplification
 
     from mpcc.ocp import prediction_params
 
-    fitted = default_params().with_overrides(
-        load_overlay(Path(understeer_fit.__file__).with_name("fitted_understeer.toml"))
-    )
+    fitted = default_params()
     assert fitted.vehicle.lateral_accel_steer_front_rad_per_mps2 < 0.0  # out of the turn
     assert fitted.vehicle.lateral_accel_steer_rear_rad_per_mps2 > 0.0  # into the turn
     assert fitted.solver.prediction_min_wheel_speed_mps == 10.0
