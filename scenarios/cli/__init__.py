@@ -38,6 +38,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "scenarios.cli.fit_understeer",
         "fit the controller model's suspension steer to the plant's understeer",
     ),
+    "fit-steer-lag": (
+        "scenarios.cli.fit_steer_lag",
+        "fit the controller's steering-lag belief (limits.steer_lag_s) to the plant's steering",
+    ),
     "validate": ("scenarios.cli.validate", "plant vs prediction model: skidpad and lane change"),
 }
 
