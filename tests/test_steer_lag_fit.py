@@ -191,7 +191,7 @@ def test_the_plant_lags_by_its_steering_loop_and_its_knuckle_servo(plant_fit) ->
     tyres add at speed; the old belief, [steering]'s 2 zeta / omega_n = 85 ms alone, misses
     the servo. The same within 1 ms at 1 and 3 deg (linear); the delay explains the reached
     angle to < 0.1 deg RMS, ten times better than none; the chirp's gain at 1.5 Hz is ~12 %
-    short (the docs' "~10 % less angle at the peak"), which a pure delay does not model."""
+    short, which a pure delay does not model."""
     expected = _plant_lag_from_its_files()
     lag = plant_fit["lag"]["lag_s"]
     assert expected - 0.001 <= lag <= expected + 0.004

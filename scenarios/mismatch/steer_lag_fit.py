@@ -29,7 +29,7 @@ exact zero-order-hold discretisation), whose ramp lag 2ζ/ω_n, gain and phase d
 frequency say what the pure delay leaves out (the angle is short at the peak: the delay
 model has unit gain).
 
-numpy only; the plant runs once per record (about 1 s of CPU for all four).
+numpy only; the plant runs once per record (~2 s of CPU for the four records and both fits).
 """
 
 from __future__ import annotations
