@@ -100,11 +100,12 @@ def test_with_its_own_model_as_the_plant_the_road_width_changes_nothing(variant:
     8, 10 and 20 m roads (issue 13: on 10-20 m it once drove into obstacle 0, with the model as
     the plant too). On 8 and 10 m obstacle 1 has no room on its left (the car needs 1.85 m;
     10 m leaves 1.6 m to the edge clearance), so the manoeuvre is the same one: measured
-    2026-12-17, 0.25-0.34 m on each obstacle, at most 0.07 m from the 8 m road's; a margin
+    2026-12-17, 0.24-0.34 m on each obstacle, at most 0.06 m from the 8 m road's; a margin
     below 0.1 m, or 0.15 m away from the 8 m road's, is another manoeuvre. On 20 m the car,
     already left of obstacle 1 after the first swerve, passes it on its left, where the
     reference pulls the car towards it: the margin is what the contouring cost leaves inside
-    D_Sft,O (measured 0.24 m tv-ca, 0.06 m notv-ca): cleared, not the same margin."""
+    D_Sft,O, and it is sensitive (0.22-0.25 m; notv-ca 0.06 m with the 85 ms steering-lag
+    belief before fit-steer-lag's 101 ms): cleared, not held to the same margin."""
     from scenarios.loop.model_plant import ModelPlant
 
     clearances = {}
