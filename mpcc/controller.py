@@ -321,9 +321,10 @@ def steer_command(
     angle planned for T_s/2 + τ is then reached about when the plan wants it: the actuator's lag
     is inverted in the command, not predicted (the road-wheel angle stays the model's state,
     the measurement its start). τ ≤ T_s/2 gives t_c = T_s, the plan's angle at the interval's
-    end (an actuator that reaches each command within the interval). Simulated on the MuJoCo
-    car's 2nd-order steering (3 Hz, damping 0.8: τ = 2ζ/ω_n = 85 ms) following a 2° sine of
-    0.3-1 Hz: RMS error 0.005-0.06° with t_c = 110 ms against 0.16-0.53° with t_c = T_s.
+    end (an actuator that reaches each command within the interval). Simulated on a 2nd-order
+    steering loop (3 Hz, damping 0.8: τ = 2ζ/ω_n = 85 ms) following a 2° sine of 0.3-1 Hz: RMS
+    error 0.005-0.06° with t_c = 110 ms against 0.16-0.53° with t_c = T_s. (The shipped τ,
+    101 ms, is identified from the whole actuator of the plant: docs/plant.md.)
     ``times_s``: the stages' times ``np.arange(len(steer_plan_rad)) * ts_s``, when the caller
     keeps them.
     """
