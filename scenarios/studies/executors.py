@@ -111,9 +111,27 @@ def run_dask(
     finally:
         if "futures" in locals():
             client.cancel(list(futures))
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        _close_dask(client, cluster)
+
+
+def _quiet_worker_shutdown() -> None:
+    """Run on each worker of a cluster we started, just before closing it: a worker whose
+    heartbeat meets the scheduler already closed logs a CommClosedError traceback at ERROR
+    (dask/distributed#9032; seen at the end of a 600-run study that had finished cleanly).
+    Errors during the runs are still logged; only the shutdown is quiet."""
+    for name in ("distributed.worker", "distributed.core", "distributed.comm"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def _close_dask(client: Any, cluster: Any) -> None:
+    """Close the client, then the cluster if we started it (its workers told to be quiet
+    first: :func:`_quiet_worker_shutdown`); a remote scheduler's workers are left alone."""
+    if cluster is not None:
+        with contextlib.suppress(Exception):  # a worker already gone: nothing to quiet
+            client.run(_quiet_worker_shutdown)
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def _check_one_thread_per_worker(client: Any) -> None:
@@ -271,8 +289,8 @@ class WorkerPool:
                     process.terminate()
             self._pool = None
         if self._client is not None:
-            self._client.close()
+            _close_dask(self._client, self._cluster)
             self._client = None
-        if self._cluster is not None:
+        elif self._cluster is not None:
             self._cluster.close()
-            self._cluster = None
+        self._cluster = None
