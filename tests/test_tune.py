@@ -306,6 +306,18 @@ def test_the_evaluation_study_is_the_test_study_with_named_variants(tmp_path) ->
     assert "cost" not in study.scenario(5, "notv-ca").controller.overrides
 
 
+def test_the_tuned_robustness_study_has_the_robustness_studys_samples() -> None:
+    """test_robustness.toml is compared sample by sample with robustness.toml's shipped
+    variants (docs/studies.md): the same factors, seed and samples, so the same draws."""
+    study = load_study(TUNING / "test_robustness.toml")
+    shipped = load_study(STUDIES / "robustness.toml")
+    assert [f.to_dict() for f in study.factors] == [f.to_dict() for f in shipped.factors]
+    assert (study.seed, study.n_samples) == (shipped.seed, shipped.n_samples)
+    assert study.values(17) == shipped.values(17)
+    tuned = study.scenario(17, "tv-ca/tuned")
+    assert tuned.controller.variant == "tv-ca" and "priority" in tuned.controller.overrides
+
+
 def test_named_variants_run_paired_in_one_study(tmp_path) -> None:
     from scenarios.studies.engine import run_study
 
