@@ -106,10 +106,10 @@ MUTANTS = (
     Mutant(
         "tv_sign_flipped",
         "the yaw moment of a left/right force difference with the wrong sign",
-        ((MODEL, "+ 0.5 * v.track_front_m * ((fx[1] - fx[0]) * c + (fy[0] - fy[1]) * sn)\n"
-                 "        + 0.5 * v.track_rear_m * (fx[3] - fx[2])",
-          "+ 0.5 * v.track_front_m * ((fx[0] - fx[1]) * c + (fy[0] - fy[1]) * sn)\n"
-          "        + 0.5 * v.track_rear_m * (fx[2] - fx[3])"),),
+        ((MODEL, "+ 0.5 * v.track_front_m * ((fx[1] - fx[0]) * c + (fy[0] - fy[1]) * sn)",
+          "+ 0.5 * v.track_front_m * ((fx[0] - fx[1]) * c + (fy[0] - fy[1]) * sn)"),
+         (MODEL, "rear_diff = fx[3] - fx[2]\n", "rear_diff = fx[2] - fx[3]\n"),
+         (MODEL, "rear_diff = (fx[3] - fx[2]) * cr", "rear_diff = (fx[2] - fx[3]) * cr")),
         MODEL_TESTS,
     ),
     Mutant(
@@ -167,8 +167,8 @@ MUTANTS = (
     Mutant(
         "wheel_outputs_swapped",
         "the controller's commanded wheel forces sent left/right swapped",
-        (("mpcc/controller.py", "wheel_forces_N=states[1, 8:12].copy(),",
-          "wheel_forces_N=states[1, [9, 8, 11, 10]].copy(),"),),
+        (("mpcc/controller.py", "forces = states[1, 8:12].copy()",
+          "forces = states[1, [9, 8, 11, 10]].copy()"),),
         ("tests/test_closed_loop_real.py",),
     ),
 )  # fmt: skip
