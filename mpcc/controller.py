@@ -39,6 +39,12 @@ Design decisions (see also README "Controller"):
   after the command is known, so a step's latency is its feedback phase:
   ``stats.feedback_time_s``), ``sqp`` (the same QPs to convergence, :mod:`mpcc.sqp`) and
   ``converged`` (an interior-point NLP solver, :class:`mpcc.solvers.NlpSolver`).
+- **Measurement delay** (:mod:`mpcc.delay`): with the measurement's time stamp
+  (``VehicleState.time_s``) and the controller's clock (``step(state, now_s)``) the measured
+  state is predicted forward over its age, with the prediction model and the commands sent in
+  that window, before θ is projected and the plan starts from it; ``plan.time_s`` is then
+  relative to ``now_s``. Age 0, no time stamps or ``solver.delay_compensation = false``: the
+  measurement as it is (bit-identical plans).
 - **Failures** never raise: the shifted previous plan is used, and after
   ``solver.max_consecutive_failures`` (K = 3 by default) consecutive failures a straight-line
   safe stop (steering back to zero, equal braking on each axle, all rate-limited).
@@ -51,6 +57,7 @@ import hashlib
 import json
 import logging
 import math
+import re
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -62,6 +69,7 @@ import numpy as np
 
 from mpcc import codegen, fastcall, ocp, solvers, sqp, validate
 from mpcc import model as vehicle_model
+from mpcc.delay import Compensation, DelayCompensator
 from mpcc.params import Params, load_params
 from mpcc.reference import Reference
 
@@ -89,8 +97,10 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class VehicleState:
-    """Measured state: pose (m, rad), body velocities (m/s, rad/s), steering angle (rad) and
-    the four wheel forces last commanded (N, fl fr rl rr)."""
+    """Measured state: pose (m, rad), body velocities (m/s, rad/s), steering angle (rad),
+    the four wheel forces last commanded (N, fl fr rl rr) and, optionally, the instant the
+    measurement was taken (s, the clock ``Controller.step``'s ``now_s`` reads; None: unknown,
+    the state is taken as now's)."""
 
     x_m: float
     y_m: float
@@ -100,12 +110,17 @@ class VehicleState:
     yaw_rate_radps: float
     steer_rad: float
     wheel_forces_N: Sequence[float] = (0.0, 0.0, 0.0, 0.0)
+    time_s: float | None = None
 
     def __post_init__(self) -> None:  # types and shape here; finiteness in as_array
-        for f in dataclasses.fields(self)[:-1]:
+        for f in dataclasses.fields(self)[:-2]:
             value = validate.real(f"VehicleState.{f.name}", getattr(self, f.name), finite=False)
             object.__setattr__(self, f.name, value)
         validate.four_numbers("VehicleState.wheel_forces_N", self.wheel_forces_N, finite=False)
+        if self.time_s is not None:  # a NaN stamp is not compensated for (and logged)
+            object.__setattr__(
+                self, "time_s", validate.real("VehicleState.time_s", self.time_s, finite=False)
+            )
 
     def as_array(self, theta_m: float) -> np.ndarray:
         """The model state vector (mpcc.model.STATE_NAMES) with progress θ."""
@@ -169,7 +184,8 @@ class SolveStats:
     param_hash: str
     # where solve_time_s went, in s (mpcc.solvers.SolveResult.timing_s): RTI "qp" (feedback),
     # "guess" and "qp_data" (the next step's preparation), sqp "qp_data", "hessian", "qp",
-    # "line_search", converged "nlp"; every mode "report" (these stats); the rest is
+    # "line_search", converged "nlp"; every mode "report" (these stats), "delay_compensation"
+    # (the forward prediction over the measurement's age, mpcc.delay, when done); the rest is
     # projection, guess and bounds (and sqp's KKT checks)
     timing_s: dict[str, float] = field(default_factory=dict)
     # what the solver mode did (mpcc.solvers.SolveResult.info): sqp iterations, final KKT
@@ -178,6 +194,11 @@ class SolveStats:
     # latency: from the measurement to the command (rti: the feedback phase; the preparation
     # for the next step and this report run after it); solve_time_s is the whole step
     feedback_time_s: float = 0.0
+    # the measurement's age (s, now_s - VehicleState.time_s; NaN without time stamps), how far
+    # the state was predicted forward (s, 0 when not) and why (mpcc.delay.Compensation.status)
+    measurement_age_s: float = math.nan
+    delay_compensated_s: float = 0.0
+    delay_compensation: str = "no_timestamp"
     priority_source: PriorityRoots | None = field(default=None, repr=False)
     _priority_weights: np.ndarray | None = field(
         default=None, init=False, repr=False, compare=False
@@ -216,7 +237,7 @@ class Plan:
     wheel_forces_N: np.ndarray
     states: np.ndarray  # (N+1, 12), mpcc.model.STATE_NAMES, SI
     inputs: np.ndarray  # (N, 5), mpcc.model.INPUT_NAMES, SI
-    time_s: np.ndarray  # (N+1,), relative to the measurement
+    time_s: np.ndarray  # (N+1,), relative to now_s (the measurement's time when not given)
     stats: SolveStats
     # (N, 3) at states[0..N-1]: friction and TV slacks (N), road-edge slack (m)
     slacks: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -405,6 +426,10 @@ class Controller:
         self._step_call = fastcall.BufferedFunction(self._problem.step_fn)
         self._rollout_call = fastcall.BufferedFunction(self._problem.rollout_fn)
         self._evaluate_call = fastcall.BufferedFunction(self._problem.fns["evaluate"])
+        # measurement-delay compensation (mpcc.delay); the switch may be flipped at run time
+        self.delay_compensation = bool(self.params.solver.delay_compensation)
+        self._delay = DelayCompensator(self.params)
+        self._delay_warned: set[str] = set()
         self.reset()
 
     # ------------------------------------------------------------------ helpers
@@ -418,6 +443,7 @@ class Controller:
         self._failures = 0
         self._last_plan: Plan | None = None
         self._prepared: tuple | None = None  # rti: the next step's QP, prepared (see step)
+        self._delay.reset()
 
     def _constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         tv = self.variant != "notv-ca"
@@ -863,11 +889,55 @@ class Controller:
         lbg, ubg = self._reachable_bounds(x0)
         return StepProblem(x0, w_guess, p, order, lbw, ubw, lbg, ubg)
 
-    def step(self, state: VehicleState) -> Plan:
-        """Solve the MPCC from ``state`` and return the plan (never raises on solver failure)."""
+    def _compensate(
+        self, state: VehicleState, now_s: float | None
+    ) -> tuple[VehicleState, Compensation]:
+        """``state`` predicted from its time stamp to ``now_s`` (:mod:`mpcc.delay`), or as it is
+        (switched off, no time stamps, age 0, or an age rejected: logged once per reason)."""
+        if now_s is None or state.time_s is None:
+            return state, Compensation(math.nan, 0.0, "no_timestamp")
+        age = float(now_s) - float(state.time_s)
+        if not self.delay_compensation:
+            return state, Compensation(age, 0.0, "off")
+        status = self._delay.check_age(age)
+        if status != "applied":
+            if status != "zero_age":
+                self._warn_delay(status)
+            return state, Compensation(age, 0.0, status)
+        x = self._delay.predict(state.as_array(0.0), float(state.time_s), float(now_s))
+        if not np.isfinite(x).all():
+            status = "rejected: the forward prediction is not finite"
+            self._warn_delay(status)
+            return state, Compensation(age, 0.0, status)
+        predicted = dataclasses.replace(
+            state,
+            x_m=float(x[0]), y_m=float(x[1]), yaw_rad=float(x[2]),
+            vx_mps=float(x[3]), vy_mps=float(x[4]), yaw_rate_radps=float(x[5]),
+            steer_rad=float(x[7]), time_s=float(now_s),
+        )  # fmt: skip
+        return predicted, Compensation(age, age, "applied")
+
+    def _warn_delay(self, status: str) -> None:
+        key = re.sub(r"-?\d+(\.\d*)?(e[-+]?\d+)?", "#", status)  # once per kind of reason
+        if key not in self._delay_warned:
+            self._delay_warned.add(key)
+            log.warning("mpcc delay compensation: %s; planning from the measurement", status)
+
+    def step(self, state: VehicleState, now_s: float | None = None) -> Plan:
+        """Solve the MPCC from ``state`` and return the plan (never raises on solver failure).
+
+        ``now_s``: the start of the interval the command is for, on the clock of
+        ``state.time_s`` (s). With both, the state is predicted forward over its age first
+        (:mod:`mpcc.delay`) and the command sent is remembered for the next steps' predictions.
+        """
         if not isinstance(state, VehicleState):
             raise ValueError(f"state must be a mpcc.VehicleState, got {type(state).__name__}")
+        if now_s is not None:
+            now_s = validate.real("now_s", now_s, finite=False)
         t0 = time.perf_counter()
+        forces_before = np.asarray(state.wheel_forces_N, dtype=float)
+        state, compensation = self._compensate(state, now_s)
+        delay_s = time.perf_counter() - t0
         prepared, self._prepared = self._prepared, None
         if prepared is None:
             prob = self.problem_data(state)
@@ -917,6 +987,13 @@ class Controller:
         stats = self._stats(p, order, res, fallback, ok, slacks)
         stats.timing_s["report"] = time.perf_counter() - t1
         stats.feedback_time_s = feedback_s
+        stats.measurement_age_s = compensation.age_s
+        stats.delay_compensated_s = compensation.predicted_s
+        stats.delay_compensation = compensation.status
+        if compensation.predicted_s > 0.0:  # part of the feedback phase (the latency)
+            stats.timing_s["delay_compensation"] = delay_s
+        if now_s is not None and math.isfinite(now_s):
+            self._delay.record(now_s, steer, forces, forces_before)
         plan = Plan(
             steer_rad=steer,
             wheel_forces_N=forces,

@@ -327,6 +327,10 @@ class SolverParams(Section):
     nlp_tolerance: float = positive()
     max_consecutive_failures: int = param(1, 1000)
     wall_time_limit_s: float = param(0.0)
+    delay_compensation: bool = param()
+    # 0.5 ms (the plant's 1 ms timestep, halved) to 50 ms (one interval: no finer than the OCP)
+    delay_compensation_step_s: float = param(0.0005, 0.05)
+    delay_compensation_max_age_s: float = param(0.0, 5.0, lo_open=True)
 
 
 @dataclass(frozen=True)
