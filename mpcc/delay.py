@@ -103,10 +103,6 @@ class Compensation:
     predicted_s: float
     status: str
 
-    @property
-    def rejected(self) -> bool:
-        return self.status.startswith("rejected")
-
 
 class DelayCompensator:
     """The history of commands sent and the forward prediction over a measurement's age."""
@@ -125,10 +121,6 @@ class DelayCompensator:
     def reset(self) -> None:
         """Forget the commands sent."""
         self._sent.clear()
-
-    @property
-    def sent(self) -> tuple[SentCommand, ...]:
-        return tuple(self._sent)
 
     def record(
         self, time_s: float, steer_rad: float, wheel_forces_N: np.ndarray, forces_before_N

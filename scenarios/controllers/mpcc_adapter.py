@@ -153,5 +153,5 @@ def _delay_info(stats: Any) -> dict[str, float]:
     out = {"delay_compensated_s": float(stats.delay_compensated_s)}
     if np.isfinite(age):
         out["measurement_age_s"] = age
-    out["delay_compensation_rejected"] = float(str(stats.delay_compensation).startswith("rej"))
+    out["delay_compensation_rejected"] = float(str(stats.delay_compensation).startswith("rejected"))
     return out
